@@ -1,0 +1,174 @@
+//! Forward kinematics of the standard DH chain `T_i = Rz(q_i) Tz(d_i) Rx(α_i)` (all `a_i = 0`).
+//!
+//! Because every twist is ±π/2 (or 0 for joint 7), `R · Rz(q) · Rx(±π/2)` is a column shuffle of
+//! `R · Rz(q)`; the chain below uses that instead of general 4×4 products. A plain 4×4 DH product
+//! in the tests and the independent reference data in `tests/data/` check it.
+
+use crate::math::{JointVector, Mat3, Pose, Real, Vec3, pose_from_parts};
+use crate::robot::ArmModel;
+
+/// The points that fix the arm's links, base frame, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmPoints {
+    /// Shoulder centre S (joints 1–3 axes meet here).
+    pub shoulder: Vec3,
+    /// Elbow E (on the joint 4 axis).
+    pub elbow: Vec3,
+    /// Wrist centre W (joints 5–7 axes meet here).
+    pub wrist: Vec3,
+    /// Flange origin.
+    pub flange: Vec3,
+}
+
+/// `R · Rz(q) · Rx(σ·π/2)` for `σ = ±1`, or `R · Rz(q)` for `σ = 0`.
+#[inline(always)]
+pub(crate) fn step(r: &Mat3, q: Real, sigma: Real) -> Mat3 {
+    let (s, c) = q.sin_cos();
+    let m0 = r.column(0);
+    let m1 = r.column(1);
+    let a0 = m0 * c + m1 * s;
+    let a1 = m1 * c - m0 * s;
+    let a2 = r.column(2).into_owned();
+    if sigma == 0.0 {
+        Mat3::from_columns(&[a0, a1, a2])
+    } else {
+        Mat3::from_columns(&[a0, a2 * sigma, a1 * (-sigma)])
+    }
+}
+
+/// All eight frame rotations `R_0i` (i = 0..7) and the arm points.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Chain {
+    pub(crate) rot: [Mat3; 8],
+    pub(crate) points: ArmPoints,
+}
+
+#[inline]
+pub(crate) fn chain(model: &ArmModel, q: &JointVector) -> Chain {
+    let sg = model.alpha_signs();
+    let mut rot = [Mat3::identity(); 8];
+    for i in 0..7 {
+        let sigma = if i < 6 { sg[i] } else { 0.0 };
+        rot[i + 1] = step(&rot[i], q[i], sigma);
+    }
+    let shoulder = model.shoulder();
+    let elbow = shoulder + rot[2].column(2) * model.d_se();
+    let wrist = elbow + rot[4].column(2) * model.d_ew();
+    let flange = wrist + rot[6].column(2) * model.d_wf();
+    Chain {
+        rot,
+        points: ArmPoints {
+            shoulder,
+            elbow,
+            wrist,
+            flange,
+        },
+    }
+}
+
+/// The flange in the base frame, `base_from_flange(q)`.
+///
+/// # Examples
+/// ```
+/// use elbowroom::{kinematics::forward_kinematics, math::JointVector, robot::preset};
+/// let arm = preset("iiwa14").unwrap();
+/// let t = forward_kinematics(&arm, &JointVector::zeros());
+/// // Straight up: 0.36 + 0.42 + 0.40 + 0.126 m.
+/// assert!((t.translation.z - 1.306).abs() < 1e-12);
+/// ```
+#[inline]
+pub fn forward_kinematics(model: &ArmModel, q: &JointVector) -> Pose {
+    let sg = model.alpha_signs();
+    let mut r = Mat3::identity();
+    let mut p = model.shoulder();
+    for i in 0..7 {
+        // Frame i's z axis (= R_0i column 2) carries the offset d_{i+1} of the next link.
+        if i == 2 {
+            p += r.column(2) * model.d_se();
+        } else if i == 4 {
+            p += r.column(2) * model.d_ew();
+        } else if i == 6 {
+            p += r.column(2) * model.d_wf();
+        }
+        let sigma = if i < 6 { sg[i] } else { 0.0 };
+        r = step(&r, q[i], sigma);
+    }
+    pose_from_parts(&r, &p)
+}
+
+/// The tool in the base frame: `base_from_flange(q) · flange_from_tool`.
+pub fn base_from_tool(model: &ArmModel, q: &JointVector) -> Pose {
+    forward_kinematics(model, q) * model.flange_from_tool()
+}
+
+/// The tool in the world: `world_from_base · base_from_flange(q) · flange_from_tool`.
+pub fn world_from_tool(model: &ArmModel, q: &JointVector) -> Pose {
+    model.world_from_base() * base_from_tool(model, q)
+}
+
+/// S, E, W and the flange origin for `q`, base frame.
+pub fn arm_points(model: &ArmModel, q: &JointVector) -> ArmPoints {
+    chain(model, q).points
+}
+
+/// Every DH frame in the base frame: `base_from_frame_i` for i = 0..7 (frame 0 is the base,
+/// frame 7 the flange).
+pub fn joint_frames(model: &ArmModel, q: &JointVector) -> [Pose; 8] {
+    let c = chain(model, q);
+    let d = [
+        model.d_bs(),
+        0.0,
+        model.d_se(),
+        0.0,
+        model.d_ew(),
+        0.0,
+        model.d_wf(),
+    ];
+    let mut origin = Vec3::zeros();
+    let mut out = [Pose::identity(); 8];
+    for i in 0..7 {
+        origin += c.rot[i].column(2) * d[i];
+        out[i + 1] = pose_from_parts(&c.rot[i + 1], &origin);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{PI, rot_x, rot_z};
+    use crate::robot::{PRESET_NAMES, preset};
+    use nalgebra::Matrix4;
+
+    /// The textbook product of 4×4 DH matrices, independent of the shortcuts above.
+    fn dh_product(model: &ArmModel, q: &JointVector) -> Matrix4<Real> {
+        let mut t = Matrix4::identity();
+        for (i, row) in model.spec().dh.iter().enumerate() {
+            let mut a = Matrix4::identity();
+            let r = rot_z(q[i]) * rot_x(row.alpha);
+            a.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+            a[(2, 3)] = row.d;
+            t *= a;
+        }
+        t
+    }
+
+    #[test]
+    fn matches_plain_dh_product() {
+        for name in PRESET_NAMES {
+            let m = preset(name).unwrap();
+            for k in 0..200 {
+                let q = JointVector::from_fn(|i, _| ((k * 7 + i) as Real * 1.618).sin() * PI);
+                let t = forward_kinematics(&m, &q).to_homogeneous();
+                let want = dh_product(&m, &q);
+                assert!((t - want).abs().max() < 1e-14, "{name} {k}");
+                let frames = joint_frames(&m, &q);
+                assert!((frames[7].to_homogeneous() - want).abs().max() < 1e-14);
+                let pts = arm_points(&m, &q);
+                assert!((pts.flange - want.fixed_view::<3, 1>(0, 3)).norm() < 1e-14);
+                assert!((pts.wrist - frames[5].translation.vector).norm() < 1e-14);
+                assert!((pts.elbow - frames[3].translation.vector).norm() < 1e-14);
+            }
+        }
+    }
+}

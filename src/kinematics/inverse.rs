@@ -1,0 +1,405 @@
+//! Closed-form IK of an SRS arm at a given elbow angle, on all eight branches.
+//!
+//! With `σ_i` the sign of the DH twist `α_i`, the shoulder's rotation is a ZYZ Euler product up
+//! to signs and a constant: `Rx(α_1) Rz(q_2) = Ry(−σ_1 q_2) Rx(α_1)` and `Rx(α_1 + α_2)` is `I` or
+//! `Rx(π)`, so
+//! `R_03 = Rz(q1) Ry(−σ1 q2) Rz(τ_s q3) · C_s` with `τ_s = −σ1σ2`, `C_s = Rx(α1+α2) Rx(α3)`, and
+//! likewise `R_47 = Rz(q5) Ry(−σ5 q6) Rz(τ_w q7) · C_w`, `τ_w = −σ5σ6`, `C_w = Rx(α5+α6)`.
+//! The same algebra works for every sign pattern; the round-trip tests check each.
+//!
+//! For a fixed elbow E: in frame 3 the upper arm is `σ3 e_y`, the forearm is
+//! `(σ4 s4, −σ4 c4, 0)` and the elbow axis is `e_z`, so `cos q4 = −σ3σ4 u·v` and `R_03` maps
+//! `σ3 e_y ↦ u = (E − S)/d_se` and `e_z ↦ σ3σ4 sgn(q4) n`, with `n = z_E × ê(α)` the normal of
+//! the S–E–W plane (defined even when the arm is stretched, where `u × v` vanishes).
+//!
+//! Branches: `GC = (sign q2, sign q4, sign q6)`, see [`Branch`]. The two shoulder (wrist)
+//! solutions of each `q4` sign are the exact flips `(q1 + π, −q2, q3 + π)`
+//! (`(q5 + π, −q6, q7 + π)`), so only two shoulder and two wrist decompositions are computed.
+
+use crate::kinematics::SINGULAR_TOL;
+use crate::kinematics::elbow::{ElbowCircle, Unreachable, elbow_circle};
+use crate::math::{JointVector, Mat3, PI, Pose, Real, rot_z, wrap_angle};
+use crate::robot::ArmModel;
+
+/// An IK branch: the signs of `(q2, q4, q6)`, encoded as an integer 0..7.
+///
+/// `gc = 4·[q2 < 0] + 2·[q4 < 0] + [q6 < 0]`; a zero angle counts as positive. So branch 0 has
+/// all three positive and branch 7 all three negative. This is the only place the encoding is
+/// defined; the CLI, the service and the resolver all use it.
+///
+/// # Examples
+/// ```
+/// use elbowroom::kinematics::Branch;
+/// let b = Branch::from_signs(1.0, -1.0, 1.0);
+/// assert_eq!(b.index(), 2);
+/// assert_eq!(b.signs(), [1.0, -1.0, 1.0]);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Branch(u8);
+
+impl Branch {
+    /// All eight branches in index order.
+    pub const ALL: [Branch; 8] = [
+        Branch(0),
+        Branch(1),
+        Branch(2),
+        Branch(3),
+        Branch(4),
+        Branch(5),
+        Branch(6),
+        Branch(7),
+    ];
+
+    /// The branch with index `gc`, or `None` if `gc > 7`.
+    pub fn new(gc: u8) -> Option<Branch> {
+        (gc < 8).then_some(Branch(gc))
+    }
+
+    /// The branch from the signs of `q2, q4, q6` (negative means `< 0`).
+    pub fn from_signs(q2: Real, q4: Real, q6: Real) -> Branch {
+        Branch(4 * u8::from(q2 < 0.0) + 2 * u8::from(q4 < 0.0) + u8::from(q6 < 0.0))
+    }
+
+    /// The branch a configuration is on.
+    pub fn of(q: &JointVector) -> Branch {
+        Branch::from_signs(q[1], q[3], q[5])
+    }
+
+    /// The integer 0..7.
+    pub fn index(self) -> u8 {
+        self.0
+    }
+
+    /// `[sign q2, sign q4, sign q6]` as ±1.
+    pub fn signs(self) -> [Real; 3] {
+        let s = |bit: u8| if self.0 & bit != 0 { -1.0 } else { 1.0 };
+        [s(4), s(2), s(1)]
+    }
+}
+
+impl std::fmt::Display for Branch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+/// Which singular cases a solution is at (each within [`SINGULAR_TOL`]).
+///
+/// A solution at a singularity is still exact (its FK is the target); what is lost is the split
+/// between the two joints that then turn about one axis. Convention: the first pivot of the pair
+/// (q1, q3 for the shoulder; q5, q7 for the wrist) is taken from the rounding residue of the
+/// target (0 at an exact singularity) and the second takes the rest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Singularity {
+    /// `|sin q2|` small: joint 1 and joint 3 axes aligned.
+    pub shoulder: bool,
+    /// `|sin q4|` small: the arm stretched or folded flat (elbow circle of radius ≈ 0).
+    pub elbow: bool,
+    /// `|sin q6|` small: joint 5 and joint 7 axes aligned.
+    pub wrist: bool,
+    /// The pose is at the reference direction's own singularity (see
+    /// [`ReferenceDirection`](crate::robot::ReferenceDirection)).
+    pub reference: bool,
+}
+
+impl Singularity {
+    /// Any flag set.
+    pub fn any(&self) -> bool {
+        self.shoulder || self.elbow || self.wrist || self.reference
+    }
+}
+
+/// One IK solution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkSolution {
+    /// Joint angles, radians in (−π, π].
+    pub q: JointVector,
+    /// The branch (signs of q2, q4, q6 as requested; a singular zero may carry either sign).
+    pub branch: Branch,
+    /// Singular cases this solution is at.
+    pub singular: Singularity,
+}
+
+/// ZYZ decomposition `M = Rz(a) Ry(b) Rz(c)` with `sin b ≥ 0`.
+///
+/// `c` comes from the residual `Ry(b)ᵀ Rz(a)ᵀ M`, not from `M_31, M_32`, so `Rz(a)Ry(b)Rz(c)`
+/// reproduces `M` to rounding even when `sin b` is tiny and `a` is ill-determined.
+#[inline]
+fn zyz(m: &Mat3) -> (Real, Real, Real) {
+    let sb = m[(0, 2)].hypot(m[(1, 2)]);
+    let b = sb.atan2(m[(2, 2)]);
+    let a = if sb == 0.0 {
+        0.0
+    } else {
+        m[(1, 2)].atan2(m[(0, 2)])
+    };
+    let (sa, ca) = a.sin_cos();
+    let cb = m[(2, 2)];
+    // Use the normalised (sin b, cos b) pair so the residual is an exact z rotation.
+    let nb = sb.hypot(cb);
+    let (sbn, cbn) = (sb / nb, cb / nb);
+    let n11 = cbn * (ca * m[(0, 0)] + sa * m[(1, 0)]) - sbn * m[(2, 0)];
+    let n21 = -sa * m[(0, 0)] + ca * m[(1, 0)];
+    (a, b, n21.atan2(n11))
+}
+
+/// A pose prepared for IK: the elbow circle and the flange rotation, computed once and reused
+/// for any number of elbow angles (the resolver's inner loop).
+#[derive(Debug, Clone, Copy)]
+pub struct IkTarget {
+    /// The elbow circle of the pose.
+    pub circle: ElbowCircle,
+    r07: Mat3,
+    /// `|q4|`.
+    q4_abs: Real,
+}
+
+impl IkTarget {
+    /// Prepares `base_from_flange` for IK.
+    ///
+    /// # Errors
+    /// [`Unreachable`] when the wrist is out of the arm's reach.
+    #[inline]
+    pub fn new(model: &ArmModel, base_from_flange: &Pose) -> Result<IkTarget, Unreachable> {
+        let circle = elbow_circle(model, base_from_flange)?;
+        let s = model.alpha_signs();
+        // cos q4 = −σ3σ4 u·v (see the module docs).
+        // |sin q4| = ‖u × v‖ = L R /(d_se d_ew); atan2 keeps precision near the stretched and
+        // folded arm, where acos would not.
+        let c4 = -s[2] * s[3] * circle.cos_elbow;
+        let s4 = circle.length * circle.radius / (model.d_se() * model.d_ew());
+        Ok(IkTarget {
+            circle,
+            r07: *base_from_flange.rotation.to_rotation_matrix().matrix(),
+            q4_abs: s4.atan2(c4),
+        })
+    }
+
+    /// `|q4|`, radians: the same for every elbow angle.
+    pub fn q4_abs(&self) -> Real {
+        self.q4_abs
+    }
+
+    /// The flange rotation `R_07` of the target, base frame.
+    pub fn flange_rotation(&self) -> &Mat3 {
+        &self.r07
+    }
+
+    /// The shoulder rotation `R_03(α)` for elbow sign `s4` (±1, the sign of q4).
+    ///
+    /// `R_03(α) = Rot(z_E, α) · R_03(0)`: the S–E–W plane turns rigidly about `z_E`, which is
+    /// what makes every joint a tangent- or cosine-type function of α (Shimizu et al. 2008).
+    #[inline]
+    pub fn shoulder_rotation(&self, model: &ArmModel, alpha: Real, s4: Real) -> Mat3 {
+        let s = model.alpha_signs();
+        let c = &self.circle;
+        let dir = c.direction(alpha);
+        let elbow = c.center + dir * c.radius;
+        let u = (elbow - c.shoulder) / model.d_se();
+        let nu = c.z.cross(&dir) * (s[2] * s[3] * s4);
+        let ey = u * s[2];
+        Mat3::from_columns(&[ey.cross(&nu), ey, nu])
+    }
+
+    /// Solves the two shoulder and two wrist decompositions for elbow-sign `s4` and writes the
+    /// four solutions with that `q4` sign.
+    #[inline]
+    fn solve_elbow_sign(&self, model: &ArmModel, alpha: Real, s4: Real) -> [IkSolution; 4] {
+        let s = model.alpha_signs();
+        let q4 = s4 * self.q4_abs;
+        let r03 = self.shoulder_rotation(model, alpha, s4);
+        let (a1, b1, c1) = zyz(&(r03 * model.c_shoulder().transpose()));
+        let r04 = r03 * rot_z(q4) * model.r_elbow();
+        let (a2, b2, c2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
+        let tau_s = -s[0] * s[1];
+        let tau_w = -s[4] * s[5];
+        // (q1, q2, q3) and its flip; likewise the wrist.
+        let shoulder = [
+            [a1, -s[0] * b1, tau_s * c1],
+            [a1 + PI, s[0] * b1, tau_s * (c1 + PI)],
+        ];
+        let wrist = [
+            [a2, -s[4] * b2, tau_w * c2],
+            [a2 + PI, s[4] * b2, tau_w * (c2 + PI)],
+        ];
+        let elbow_singular = self.q4_abs.sin() < SINGULAR_TOL;
+        let mut out = [IkSolution {
+            q: JointVector::zeros(),
+            branch: Branch(0),
+            singular: Singularity::default(),
+        }; 4];
+        // Signs the decomposition was asked for: zyz gives sin b ≥ 0, so the first shoulder
+        // solution has sign(q2) = −σ1 and its flip σ1 (likewise the wrist). Labelling by the
+        // intended sign keeps all eight slots distinct even when a hinge is exactly 0.
+        let g2 = [-s[0], s[0]];
+        let g6 = [-s[4], s[4]];
+        let mut k = 0;
+        for (sh, g2) in shoulder.iter().zip(g2) {
+            for (wr, g6) in wrist.iter().zip(g6) {
+                let q = JointVector::from([
+                    wrap_angle(sh[0]),
+                    wrap_angle(sh[1]),
+                    wrap_angle(sh[2]),
+                    q4,
+                    wrap_angle(wr[0]),
+                    wrap_angle(wr[1]),
+                    wrap_angle(wr[2]),
+                ]);
+                out[k] = IkSolution {
+                    q,
+                    branch: Branch::from_signs(g2, s4, g6),
+                    singular: Singularity {
+                        shoulder: b1.sin() < SINGULAR_TOL,
+                        elbow: elbow_singular,
+                        wrist: b2.sin() < SINGULAR_TOL,
+                        reference: self.circle.reference_singular,
+                    },
+                };
+                k += 1;
+            }
+        }
+        out
+    }
+
+    /// All eight solutions at elbow angle `alpha` (radians), indexed by [`Branch::index`].
+    #[inline]
+    pub fn solve(&self, model: &ArmModel, alpha: Real) -> [IkSolution; 8] {
+        let pos = self.solve_elbow_sign(model, alpha, 1.0);
+        let neg = self.solve_elbow_sign(model, alpha, -1.0);
+        let mut out = [pos[0]; 8];
+        for sol in pos.into_iter().chain(neg) {
+            out[sol.branch.index() as usize] = sol;
+        }
+        out
+    }
+
+    /// The solution on one branch at elbow angle `alpha` (radians).
+    #[inline]
+    pub fn solve_branch(&self, model: &ArmModel, alpha: Real, branch: Branch) -> IkSolution {
+        let [g2, g4, g6] = branch.signs();
+        let s = model.alpha_signs();
+        let q4 = g4 * self.q4_abs;
+        let r03 = self.shoulder_rotation(model, alpha, g4);
+        let (a1, b1, c1) = zyz(&(r03 * model.c_shoulder().transpose()));
+        let r04 = r03 * rot_z(q4) * model.r_elbow();
+        let (a2, b2, c2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
+        // zyz gives b ≥ 0, i.e. q2 = −σ1 b has sign −σ1; flip when the branch wants the other.
+        let (q1, q2, q3) = if -s[0] * g2 > 0.0 {
+            (a1, -s[0] * b1, c1)
+        } else {
+            (a1 + PI, s[0] * b1, c1 + PI)
+        };
+        let (q5, q6, q7) = if -s[4] * g6 > 0.0 {
+            (a2, -s[4] * b2, c2)
+        } else {
+            (a2 + PI, s[4] * b2, c2 + PI)
+        };
+        let q = JointVector::from([
+            wrap_angle(q1),
+            wrap_angle(q2),
+            wrap_angle(-s[0] * s[1] * q3),
+            q4,
+            wrap_angle(q5),
+            wrap_angle(q6),
+            wrap_angle(-s[4] * s[5] * q7),
+        ]);
+        IkSolution {
+            q,
+            branch,
+            singular: Singularity {
+                shoulder: b1.sin() < SINGULAR_TOL,
+                elbow: self.q4_abs.sin() < SINGULAR_TOL,
+                wrist: b2.sin() < SINGULAR_TOL,
+                reference: self.circle.reference_singular,
+            },
+        }
+    }
+}
+
+/// All eight IK solutions of `base_from_flange` at elbow angle `alpha` (radians), indexed by
+/// [`Branch::index`].
+///
+/// # Errors
+/// [`Unreachable`] when the wrist is out of reach.
+///
+/// # Examples
+/// ```
+/// use elbowroom::kinematics::{elbow_angle, forward_kinematics, solve_ik};
+/// use elbowroom::{math::JointVector, robot::preset};
+/// let arm = preset("iiwa14").unwrap();
+/// let q = JointVector::from([0.1, 0.5, -0.2, -1.2, 0.3, 0.8, 0.0]);
+/// let pose = forward_kinematics(&arm, &q);
+/// let sols = solve_ik(&arm, &pose, elbow_angle(&arm, &q)).unwrap();
+/// for s in &sols {
+///     let back = forward_kinematics(&arm, &s.q);
+///     assert!((back.translation.vector - pose.translation.vector).norm() < 1e-9);
+/// }
+/// ```
+pub fn solve_ik(
+    model: &ArmModel,
+    base_from_flange: &Pose,
+    alpha: Real,
+) -> Result<[IkSolution; 8], Unreachable> {
+    Ok(IkTarget::new(model, base_from_flange)?.solve(model, alpha))
+}
+
+/// The IK solution of `base_from_flange` at `alpha` on one branch.
+///
+/// # Errors
+/// [`Unreachable`] when the wrist is out of reach.
+pub fn solve_ik_branch(
+    model: &ArmModel,
+    base_from_flange: &Pose,
+    alpha: Real,
+    branch: Branch,
+) -> Result<IkSolution, Unreachable> {
+    Ok(IkTarget::new(model, base_from_flange)?.solve_branch(model, alpha, branch))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::{elbow_angle, forward_kinematics};
+    use crate::math::{angle_diff, rot_y};
+    use crate::robot::{PRESET_NAMES, preset};
+
+    #[test]
+    fn zyz_reproduces_its_input_even_near_the_singularity() {
+        for &b in &[0.0, 1e-14, 1e-9, 1e-5, 0.3, 1.2, PI - 1e-9, PI] {
+            for k in 0..50 {
+                let a = k as Real * 0.31 - 3.0;
+                let c = k as Real * -0.17 + 2.0;
+                let m = rot_z(a) * rot_y(b) * rot_z(c);
+                let (a2, b2, c2) = zyz(&m);
+                let back = rot_z(a2) * rot_y(b2) * rot_z(c2);
+                assert!((back - m).abs().max() < 1e-14, "b = {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_branch_round_trips_and_own_branch_recovers_q() {
+        for name in PRESET_NAMES {
+            let m = preset(name).unwrap();
+            for k in 0..500 {
+                let q = JointVector::from_fn(|i, _| ((k * 13 + i * 5) as Real * 0.917).sin() * 3.1);
+                let pose = forward_kinematics(&m, &q);
+                let alpha = elbow_angle(&m, &q);
+                let sols = solve_ik(&m, &pose, alpha).unwrap();
+                for (i, s) in sols.iter().enumerate() {
+                    let back = forward_kinematics(&m, &s.q);
+                    assert!((back.to_homogeneous() - pose.to_homogeneous()).abs().max() < 1e-9);
+                    assert!(angle_diff(elbow_angle(&m, &s.q), alpha).abs() < 1e-9);
+                    assert_eq!(s.branch.index() as usize, i);
+                    let one = solve_ik_branch(&m, &pose, alpha, s.branch).unwrap();
+                    assert!((one.q - s.q).abs().max() < 1e-12, "{name} {k} branch {i}");
+                }
+                let own = sols[Branch::of(&q).index() as usize];
+                let err = (0..7)
+                    .map(|j| angle_diff(own.q[j], q[j]).abs())
+                    .fold(0.0, Real::max);
+                assert!(err < 1e-9, "{name} {k}: {err}");
+            }
+        }
+    }
+}

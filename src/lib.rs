@@ -1,0 +1,8 @@
+#![doc = include_str!("../README.md")]
+
+pub mod kinematics;
+pub mod math;
+pub mod qp;
+pub mod redundancy;
+pub mod robot;
+pub mod world;

@@ -1,0 +1,232 @@
+//! The shared vocabulary: scalar, vector, pose and joint types, angle wrapping, tolerances.
+//!
+//! Everything is SI: metres, radians, seconds. Poses are rigid transforms named `a_from_b`, so
+//! `world_from_tool = world_from_base * base_from_flange * flange_from_tool` reads right.
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, SVector, Translation3, UnitQuaternion};
+
+/// The scalar type of every computation.
+pub type Real = f64;
+/// A point or direction in 3-space, metres for points.
+pub type Vec3 = nalgebra::Vector3<Real>;
+/// A 3×3 matrix (rotations are kept as plain matrices on the hot path).
+pub type Mat3 = Matrix3<Real>;
+/// A rigid transform `a_from_b` (rotation + translation in metres).
+pub type Pose = Isometry3<Real>;
+/// Seven joint values, radians (or rad/s for rates).
+pub type JointVector = SVector<Real, 7>;
+
+/// π.
+pub const PI: Real = std::f64::consts::PI;
+
+/// How far a rotation matrix read from text may be off orthonormal before it is rejected.
+pub const ROTATION_TOL: Real = 1e-6;
+
+/// Wraps an angle into (−π, π].
+///
+/// # Examples
+/// ```
+/// use elbowroom::math::{wrap_angle, PI};
+/// assert_eq!(wrap_angle(-PI), PI);
+/// assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+/// assert!((wrap_angle(0.5 + 4.0 * PI) - 0.5).abs() < 1e-12);
+/// ```
+#[inline]
+pub fn wrap_angle(x: Real) -> Real {
+    if x > -PI && x <= PI {
+        return x;
+    }
+    let y = x.rem_euclid(2.0 * PI); // [0, 2π)
+    if y > PI { y - 2.0 * PI } else { y }
+}
+
+/// The signed difference `a − b` wrapped into (−π, π].
+#[inline]
+pub fn angle_diff(a: Real, b: Real) -> Real {
+    wrap_angle(a - b)
+}
+
+/// Rotation about z by `q` radians, as a matrix.
+#[inline]
+pub fn rot_z(q: Real) -> Mat3 {
+    let (s, c) = q.sin_cos();
+    Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Rotation about y by `q` radians, as a matrix.
+#[inline]
+pub fn rot_y(q: Real) -> Mat3 {
+    let (s, c) = q.sin_cos();
+    Mat3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+}
+
+/// Rotation about x by `q` radians, as a matrix.
+#[inline]
+pub fn rot_x(q: Real) -> Mat3 {
+    let (s, c) = q.sin_cos();
+    Mat3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+}
+
+/// Builds a pose from a rotation matrix that is already orthonormal (no check) and a translation.
+#[inline]
+pub fn pose_from_parts(rotation: &Mat3, translation: &Vec3) -> Pose {
+    let r = Rotation3::from_matrix_unchecked(*rotation);
+    Isometry3::from_parts(
+        Translation3::from(*translation),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+/// The 4×4 homogeneous matrix of a pose.
+#[inline]
+pub fn pose_to_matrix(pose: &Pose) -> Matrix4<Real> {
+    pose.to_homogeneous()
+}
+
+/// Why a 4×4 matrix is not a rigid transform.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PoseError {
+    /// A NaN or infinite entry.
+    #[error("entry T{row}{col} is not finite")]
+    NotFinite {
+        /// 1-based row.
+        row: usize,
+        /// 1-based column.
+        col: usize,
+    },
+    /// The bottom row is not (0, 0, 0, 1).
+    #[error("the bottom row must be 0,0,0,1 (entry T4{col} = {value})")]
+    BottomRow {
+        /// 1-based column.
+        col: usize,
+        /// The value found.
+        value: Real,
+    },
+    /// The rotation block is not orthonormal with determinant +1.
+    #[error(
+        "the rotation block is not a rotation: |RᵀR − I| = {orthogonality_error:.2e}, det = {det:.6} (tolerance {ROTATION_TOL:e})"
+    )]
+    NotRotation {
+        /// max |RᵀR − I| entry.
+        orthogonality_error: Real,
+        /// det R.
+        det: Real,
+    },
+}
+
+/// Reads a homogeneous matrix as a rigid transform, checking it is one to [`ROTATION_TOL`].
+///
+/// The rotation is stored as a unit quaternion, so text with 7–9 printed digits still gives an
+/// exact rigid transform.
+///
+/// # Errors
+/// [`PoseError`] when an entry is not finite, the bottom row is not (0,0,0,1), or the rotation
+/// block is off orthonormal by more than [`ROTATION_TOL`].
+pub fn pose_from_matrix(m: &Matrix4<Real>) -> Result<Pose, PoseError> {
+    for row in 0..4 {
+        for col in 0..4 {
+            if !m[(row, col)].is_finite() {
+                return Err(PoseError::NotFinite {
+                    row: row + 1,
+                    col: col + 1,
+                });
+            }
+        }
+    }
+    for col in 0..4 {
+        let want = if col == 3 { 1.0 } else { 0.0 };
+        let value = m[(3, col)];
+        if (value - want).abs() > ROTATION_TOL {
+            return Err(PoseError::BottomRow {
+                col: col + 1,
+                value,
+            });
+        }
+    }
+    let r: Mat3 = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let orthogonality_error = (r.transpose() * r - Mat3::identity()).abs().max();
+    let det = r.determinant();
+    if orthogonality_error > ROTATION_TOL || (det - 1.0).abs() > ROTATION_TOL {
+        return Err(PoseError::NotRotation {
+            orthogonality_error,
+            det,
+        });
+    }
+    // Shepperd's quaternion extraction then normalisation: exact for a rotation, and within
+    // the tolerance of the input for a slightly non-orthonormal one.
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let translation = Vec3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+    Ok(Isometry3::from_parts(
+        Translation3::from(translation),
+        rotation,
+    ))
+}
+
+/// Pose from a translation (metres) and roll-pitch-yaw (radians, fixed axes x then y then z,
+/// as URDF's `rpy`).
+pub fn pose_from_xyz_rpy(xyz: [Real; 3], rpy: [Real; 3]) -> Pose {
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_is_in_half_open_interval() {
+        for k in -2000..2000 {
+            let x = k as Real * 0.0137;
+            let w = wrap_angle(x);
+            assert!(w > -PI && w <= PI, "{x} -> {w}");
+            let turns = (x - w) / (2.0 * PI);
+            assert!((turns - turns.round()).abs() < 1e-9);
+        }
+        assert_eq!(wrap_angle(PI), PI);
+        assert_eq!(wrap_angle(-PI), PI);
+    }
+
+    #[test]
+    fn pose_matrix_round_trip_and_rejects() {
+        let p = pose_from_xyz_rpy([0.1, -0.2, 0.3], [0.4, -0.5, 0.6]);
+        let m = pose_to_matrix(&p);
+        let back = pose_from_matrix(&m).unwrap();
+        let err = (back.to_homogeneous() - m).abs().max();
+        assert!(err < 1e-14, "{err}");
+        let mut bad = m;
+        bad[(0, 0)] += 1e-3;
+        assert!(matches!(
+            pose_from_matrix(&bad),
+            Err(PoseError::NotRotation { .. })
+        ));
+        let mut bad = m;
+        bad[(3, 0)] = 1.0;
+        assert!(matches!(
+            pose_from_matrix(&bad),
+            Err(PoseError::BottomRow { col: 1, .. })
+        ));
+        let mut bad = m;
+        bad[(1, 2)] = Real::NAN;
+        assert_eq!(
+            pose_from_matrix(&bad),
+            Err(PoseError::NotFinite { row: 2, col: 3 })
+        );
+        // A reflection is not a rotation.
+        let mut refl = Matrix4::identity();
+        refl[(0, 0)] = -1.0;
+        assert!(pose_from_matrix(&refl).is_err());
+    }
+
+    #[test]
+    fn elementary_rotations_match_nalgebra() {
+        let q = 0.7;
+        let rz = Rotation3::from_axis_angle(&Vec3::z_axis(), q);
+        let ry = Rotation3::from_axis_angle(&Vec3::y_axis(), q);
+        let rx = Rotation3::from_axis_angle(&Vec3::x_axis(), q);
+        assert!((rot_z(q) - rz.matrix()).abs().max() < 1e-15);
+        assert!((rot_y(q) - ry.matrix()).abs().max() < 1e-15);
+        assert!((rot_x(q) - rx.matrix()).abs().max() < 1e-15);
+    }
+}

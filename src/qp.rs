@@ -1,0 +1,1 @@
+//! The only file that imports clarabel: the elbow-angle QPs.

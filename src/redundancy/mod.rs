@@ -1,0 +1,1 @@
+//! Redundancy resolution over the elbow angle: safe arcs, arc choice, selection, paths.
