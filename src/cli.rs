@@ -1,0 +1,307 @@
+//! The batch command line: CSV in on stdin, CSV out on stdout, one output line per input row.
+//!
+//! Formats (other tools rely on them; see the README):
+//! - `fk`: in `q1..q7` (rad, the robot's own joint convention); out
+//!   `q1,..,q7,T11,..,T44,alpha` with `T = base_from_flange` row-major (metres) and `α_E` (rad).
+//! - `ik`: in `T11,..,T44,alpha`; out `row,status,branch,q1,..,q7`, one line per branch, status
+//!   `ok` or `singular`; an unreachable row gives `ROW,unreachable,,,,,,,,`.
+//!
+//! A header line is allowed as the first line; blank lines are skipped. A malformed line stops
+//! the run with an error naming the line; every line written before it is complete.
+
+use std::io::{BufRead, Write};
+
+use nalgebra::Matrix4;
+
+use crate::kinematics::{Branch, IkTarget, elbow_angle, forward_kinematics};
+use crate::math::{JointVector, Real, pose_from_matrix};
+use crate::robot::ArmModel;
+
+/// A failed batch run.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// An input line could not be used.
+    #[error("line {line}: {reason}")]
+    Input {
+        /// 1-based line number in the input.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Reading stdin or writing stdout failed.
+    #[error("i/o: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The fk output header.
+pub const FK_HEADER: &str = "q1,q2,q3,q4,q5,q6,q7,T11,T12,T13,T14,T21,T22,T23,T24,T31,T32,T33,T34,T41,T42,T43,T44,alpha";
+/// The ik output header.
+pub const IK_HEADER: &str = "row,status,branch,q1,q2,q3,q4,q5,q6,q7";
+
+/// Parses one CSV line of exactly `N` finite numbers.
+fn parse_numbers<const N: usize>(text: &str) -> Result<[Real; N], String> {
+    let mut out = [0.0; N];
+    let mut n = 0;
+    for (i, field) in text.split(',').enumerate() {
+        if i >= N {
+            n = i + 1;
+            continue;
+        }
+        let f = field.trim();
+        let v: Real = f
+            .parse()
+            .map_err(|_| format!("field {} `{f}` is not a number", i + 1))?;
+        if !v.is_finite() {
+            return Err(format!("field {} `{f}` is not finite", i + 1));
+        }
+        out[i] = v;
+        n = i + 1;
+    }
+    if n != N {
+        return Err(format!("expected {N} comma-separated numbers, found {n}"));
+    }
+    Ok(out)
+}
+
+/// Whether the first line is a header rather than data: it does not start with a number.
+fn is_header(text: &str) -> bool {
+    let first = text.split(',').next().unwrap_or("").trim();
+    first.parse::<Real>().is_err()
+}
+
+/// Runs the line loop: skips blanks and a leading header, hands `(row, line_no, text)` to `f`.
+fn for_each_row(
+    input: impl BufRead,
+    mut f: impl FnMut(usize, usize, &str) -> Result<(), CliError>,
+) -> Result<(), CliError> {
+    let mut row = 0;
+    let mut seen_first = false;
+    for (i, line) in input.lines().enumerate() {
+        let line = line?;
+        let text = line.trim();
+        if text.is_empty() {
+            continue;
+        }
+        if !seen_first {
+            seen_first = true;
+            if is_header(text) {
+                continue;
+            }
+        }
+        f(row, i + 1, text)?;
+        row += 1;
+    }
+    Ok(())
+}
+
+fn push_joints(out: &mut String, q: &JointVector) {
+    use std::fmt::Write as _;
+    for v in q.iter() {
+        let _ = write!(out, ",{v}");
+    }
+}
+
+/// `elbowroom fk`: joint rows in, pose and elbow angle rows out.
+///
+/// # Errors
+/// [`CliError::Input`] for a malformed line (nothing is written for it), or i/o errors.
+pub fn run_fk(model: &ArmModel, input: impl BufRead, mut out: impl Write) -> Result<(), CliError> {
+    writeln!(out, "{FK_HEADER}")?;
+    let mut buf = String::with_capacity(512);
+    for_each_row(input, |_, line, text| {
+        use std::fmt::Write as _;
+        let q_user = JointVector::from(
+            parse_numbers::<7>(text).map_err(|reason| CliError::Input { line, reason })?,
+        );
+        let q = model.joint_map().to_dh(&q_user);
+        let t = forward_kinematics(model, &q).to_homogeneous();
+        buf.clear();
+        for (i, v) in q_user.iter().enumerate() {
+            let _ = write!(buf, "{}{v}", if i == 0 { "" } else { "," });
+        }
+        for r in 0..4 {
+            for c in 0..4 {
+                let _ = write!(buf, ",{}", t[(r, c)]);
+            }
+        }
+        let _ = write!(buf, ",{}", elbow_angle(model, &q));
+        writeln!(out, "{buf}")?;
+        Ok(())
+    })?;
+    out.flush()?;
+    Ok(())
+}
+
+/// `elbowroom ik`: pose-and-angle rows in, one row per branch out (or one `unreachable` row).
+///
+/// # Errors
+/// [`CliError::Input`] for a malformed line (nothing is written for it), or i/o errors.
+pub fn run_ik(
+    model: &ArmModel,
+    branch: Option<Branch>,
+    input: impl BufRead,
+    mut out: impl Write,
+) -> Result<(), CliError> {
+    writeln!(out, "{IK_HEADER}")?;
+    let mut buf = String::with_capacity(2048);
+    for_each_row(input, |row, line, text| {
+        use std::fmt::Write as _;
+        let v = parse_numbers::<17>(text).map_err(|reason| CliError::Input { line, reason })?;
+        let m = Matrix4::from_row_slice(&v[..16]);
+        let pose = pose_from_matrix(&m).map_err(|e| CliError::Input {
+            line,
+            reason: format!("T is not a rigid transform: {e}"),
+        })?;
+        let alpha = v[16];
+        buf.clear();
+        match IkTarget::new(model, &pose) {
+            Err(_) => {
+                let _ = writeln!(buf, "{row},unreachable,,,,,,,,");
+            }
+            Ok(target) => {
+                let sols = match branch {
+                    Some(b) => vec![target.solve_branch(model, alpha, b)],
+                    None => target.solve(model, alpha).to_vec(),
+                };
+                for s in &sols {
+                    let status = if s.singular.any() { "singular" } else { "ok" };
+                    let _ = write!(buf, "{row},{status},{}", s.branch);
+                    push_joints(&mut buf, &model.joint_map().from_dh(&s.q));
+                    buf.push('\n');
+                }
+            }
+        }
+        out.write_all(buf.as_bytes())?;
+        Ok(())
+    })?;
+    out.flush()?;
+    Ok(())
+}
+
+/// `elbowroom robots`: a readable description of every robot in the catalogue.
+///
+/// # Errors
+/// Only i/o errors.
+pub fn write_robots(models: &[ArmModel], mut out: impl Write) -> std::io::Result<()> {
+    use crate::robot::ReferenceDirection;
+    let deg = |x: Real| x.to_degrees();
+    for m in models {
+        let s = m.spec();
+        writeln!(out, "{}", m.name())?;
+        writeln!(
+            out,
+            "  DH alpha (deg): {}",
+            s.dh.iter()
+                .map(|r| format!("{}", deg(r.alpha).round()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )?;
+        writeln!(
+            out,
+            "  DH d (m):       {}",
+            s.dh.iter()
+                .map(|r| format!("{}", r.d))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )?;
+        writeln!(
+            out,
+            "  lengths (m):    d_bs {}  d_se {}  d_ew {}  d_wf {}",
+            m.d_bs(),
+            m.d_se(),
+            m.d_ew(),
+            m.d_wf()
+        )?;
+        let lim = (0..7)
+            .map(|j| format!("[{:.1}, {:.1}]", deg(s.lower[j]), deg(s.upper[j])))
+            .collect::<Vec<_>>()
+            .join(" ");
+        writeln!(out, "  limits (deg):   {lim}")?;
+        let vel = s
+            .velocity
+            .iter()
+            .map(|v| {
+                if v.is_finite() {
+                    format!("{:.1}", deg(*v))
+                } else {
+                    "none".into()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        writeln!(out, "  speed (deg/s):  {vel}")?;
+        let r = m.link_radii();
+        writeln!(
+            out,
+            "  link radii (m): upper_arm {}  forearm {}  hand {}",
+            r.upper_arm, r.forearm, r.hand
+        )?;
+        match m.reference() {
+            ReferenceDirection::Conventional => {
+                writeln!(out, "  reference:      conventional (x_E ∥ z_0 × z_E)")?
+            }
+            ReferenceDirection::Stereographic { e_t, e_r } => writeln!(
+                out,
+                "  reference:      stereographic e_t = [{}, {}, {}], e_r = [{}, {}, {}]",
+                e_t.x, e_t.y, e_t.z, e_r.x, e_r.y, e_r.z
+            )?,
+        }
+        let b = m.world_from_base();
+        let t = &b.translation.vector;
+        let (rr, pp, yy) = b.rotation.euler_angles();
+        writeln!(
+            out,
+            "  world_from_base: xyz [{}, {}, {}] m, rpy [{:.3}, {:.3}, {:.3}] deg",
+            t.x,
+            t.y,
+            t.z,
+            deg(rr),
+            deg(pp),
+            deg(yy)
+        )?;
+        if m.has_tool() {
+            let f = m.flange_from_tool();
+            let t = &f.translation.vector;
+            let (rr, pp, yy) = f.rotation.euler_angles();
+            writeln!(
+                out,
+                "  flange_from_tool: xyz [{}, {}, {}] m, rpy [{:.3}, {:.3}, {:.3}] deg",
+                t.x,
+                t.y,
+                t.z,
+                deg(rr),
+                deg(pp),
+                deg(yy)
+            )?;
+        }
+    }
+    out.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::preset;
+
+    #[test]
+    fn parse_rejects_bad_fields() {
+        assert!(parse_numbers::<3>("1,2,3").is_ok());
+        assert!(parse_numbers::<3>("1,2").unwrap_err().contains("found 2"));
+        assert!(parse_numbers::<3>("1,2,3,4").unwrap_err().contains("found 4"));
+        assert!(parse_numbers::<3>("1,x,3").unwrap_err().contains("field 2"));
+        assert!(parse_numbers::<3>("1,inf,3").unwrap_err().contains("not finite"));
+        assert!(parse_numbers::<3>("1,NaN,3").unwrap_err().contains("not finite"));
+    }
+
+    #[test]
+    fn malformed_line_stops_with_its_number_and_no_partial_output() {
+        let m = preset("iiwa7").unwrap();
+        let input = "q1,q2,q3,q4,q5,q6,q7\n0,0,0,0,0,0,0\n\n0,0,0,1,0,0\n";
+        let mut out = Vec::new();
+        let e = run_fk(&m, input.as_bytes(), &mut out).unwrap_err();
+        assert!(e.to_string().starts_with("line 4:"), "{e}");
+        let text = String::from_utf8(out).unwrap();
+        assert_eq!(text.lines().count(), 2, "{text}");
+        assert!(text.ends_with('\n'));
+    }
+}
