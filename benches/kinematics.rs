@@ -96,7 +96,12 @@ fn kinematics(c: &mut Criterion) {
     g.bench_function("ik_one_branch", |b| {
         b.iter(|| {
             i = (i + 1) % POOL;
-            black_box(solve_ik_branch(&arm, black_box(&p.pose[i]), p.alpha[i], p.branch[i]))
+            black_box(solve_ik_branch(
+                &arm,
+                black_box(&p.pose[i]),
+                p.alpha[i],
+                p.branch[i],
+            ))
         })
     });
     g.bench_function("ik_all_eight", |b| {
@@ -140,11 +145,10 @@ fn kinematics(c: &mut Criterion) {
     // k's Jacobian IK, warm-started 0.1 rad from the answer as in a tracking loop, to 1e-6 m
     // and 1e-6 rad (our closed form is exact to ~1e-12). Misses are counted below.
     let solver = k::JacobianIkSolver::new(1e-6, 1e-6, 0.5, 100);
-    let starts: Vec<Vec<f64>> = p
-        .q
-        .iter()
-        .map(|q| q.iter().map(|v| v + 0.1).collect())
-        .collect();
+    let starts: Vec<Vec<f64>> =
+        p.q.iter()
+            .map(|q| q.iter().map(|v| v + 0.1).collect())
+            .collect();
     let mut misses = 0usize;
     let mut tries = 0usize;
     g.bench_function("k_ik_warm", |b| {

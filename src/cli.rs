@@ -34,7 +34,8 @@ pub enum CliError {
 }
 
 /// The fk output header.
-pub const FK_HEADER: &str = "q1,q2,q3,q4,q5,q6,q7,T11,T12,T13,T14,T21,T22,T23,T24,T31,T32,T33,T34,T41,T42,T43,T44,alpha";
+pub const FK_HEADER: &str =
+    "q1,q2,q3,q4,q5,q6,q7,T11,T12,T13,T14,T21,T22,T23,T24,T31,T32,T33,T34,T41,T42,T43,T44,alpha";
 /// The ik output header.
 pub const IK_HEADER: &str = "row,status,branch,q1,q2,q3,q4,q5,q6,q7";
 
@@ -287,10 +288,22 @@ mod tests {
     fn parse_rejects_bad_fields() {
         assert!(parse_numbers::<3>("1,2,3").is_ok());
         assert!(parse_numbers::<3>("1,2").unwrap_err().contains("found 2"));
-        assert!(parse_numbers::<3>("1,2,3,4").unwrap_err().contains("found 4"));
+        assert!(
+            parse_numbers::<3>("1,2,3,4")
+                .unwrap_err()
+                .contains("found 4")
+        );
         assert!(parse_numbers::<3>("1,x,3").unwrap_err().contains("field 2"));
-        assert!(parse_numbers::<3>("1,inf,3").unwrap_err().contains("not finite"));
-        assert!(parse_numbers::<3>("1,NaN,3").unwrap_err().contains("not finite"));
+        assert!(
+            parse_numbers::<3>("1,inf,3")
+                .unwrap_err()
+                .contains("not finite")
+        );
+        assert!(
+            parse_numbers::<3>("1,NaN,3")
+                .unwrap_err()
+                .contains("not finite")
+        );
     }
 
     #[test]

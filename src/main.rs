@@ -10,7 +10,11 @@ use elbowroom::kinematics::Branch;
 use elbowroom::robot::Catalogue;
 
 #[derive(Parser)]
-#[command(name = "elbowroom", version, about = "Online redundancy resolution for 7-DOF SRS arms")]
+#[command(
+    name = "elbowroom",
+    version,
+    about = "Online redundancy resolution for 7-DOF SRS arms"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,

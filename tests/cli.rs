@@ -38,7 +38,8 @@ fn fk_then_ik_round_trips() {
         let lines: Vec<&str> = fk.lines().collect();
         assert_eq!(lines[0], elbowroom::cli::FK_HEADER);
         assert_eq!(lines.len(), 4);
-        let mut ik_in = String::from("T11,T12,T13,T14,T21,T22,T23,T24,T31,T32,T33,T34,T41,T42,T43,T44,alpha\n");
+        let mut ik_in =
+            String::from("T11,T12,T13,T14,T21,T22,T23,T24,T31,T32,T33,T34,T41,T42,T43,T44,alpha\n");
         for l in &lines[1..] {
             let v = numbers(l);
             assert_eq!(v.len(), 24);
@@ -53,12 +54,17 @@ fn fk_then_ik_round_trips() {
         // Each input row's q appears among its eight solutions.
         for (row, l) in lines[1..].iter().enumerate() {
             let q = &numbers(l)[..7];
-            let found = ik_lines[1..].iter().filter(|s| s.starts_with(&format!("{row},"))).any(|s| {
-                let f: Vec<&str> = s.split(',').collect();
-                assert!(f[1] == "ok" || f[1] == "singular");
-                let sol: Vec<f64> = f[3..].iter().map(|x| x.parse().unwrap()).collect();
-                sol.iter().zip(q).all(|(a, b)| elbowroom::math::angle_diff(*a, *b).abs() < 1e-9)
-            });
+            let found = ik_lines[1..]
+                .iter()
+                .filter(|s| s.starts_with(&format!("{row},")))
+                .any(|s| {
+                    let f: Vec<&str> = s.split(',').collect();
+                    assert!(f[1] == "ok" || f[1] == "singular");
+                    let sol: Vec<f64> = f[3..].iter().map(|x| x.parse().unwrap()).collect();
+                    sol.iter()
+                        .zip(q)
+                        .all(|(a, b)| elbowroom::math::angle_diff(*a, *b).abs() < 1e-9)
+                });
             assert!(found, "{robot} row {row}: q not among the solutions");
         }
         // Feeding the solutions back through fk reproduces the pose.
@@ -79,7 +85,11 @@ fn fk_then_ik_round_trips() {
         let (ok, one, _) = run(&["ik", "--robot", robot, "--branch", "5"], &ik_in);
         assert!(ok);
         assert_eq!(one.lines().count(), 4);
-        assert!(one.lines().skip(1).all(|l| l.split(',').nth(2) == Some("5")));
+        assert!(
+            one.lines()
+                .skip(1)
+                .all(|l| l.split(',').nth(2) == Some("5"))
+        );
     }
 }
 
@@ -111,10 +121,16 @@ fn malformed_input_names_the_line_and_writes_nothing_for_it() {
         assert!(out.ends_with('\n'));
     }
     let (ok, out, err) = run(&["fk", "--robot", "paper"], "0,0,0,0,0,0,0\n0,0,0,0,0,0\n");
-    assert!(!ok && err.contains("line 2") && err.contains("found 6"), "{err}");
+    assert!(
+        !ok && err.contains("line 2") && err.contains("found 6"),
+        "{err}"
+    );
     assert_eq!(out.lines().count(), 2);
     let (ok, _, err) = run(&["fk", "--robot", "ur5"], "");
-    assert!(!ok && err.contains("unknown robot") && err.contains("iiwa14"), "{err}");
+    assert!(
+        !ok && err.contains("unknown robot") && err.contains("iiwa14"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -127,11 +143,19 @@ fn robots_lists_the_catalogue_and_reads_a_config() {
     let dir = std::env::temp_dir().join(format!("elbowroom-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("robots.toml");
-    std::fs::write(&cfg, "[[robot]]\nname = \"cell-a\"\npreset = \"iiwa7\"\nbase = { xyz = [1.0, 0.0, 0.0] }\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[[robot]]\nname = \"cell-a\"\npreset = \"iiwa7\"\nbase = { xyz = [1.0, 0.0, 0.0] }\n",
+    )
+    .unwrap();
     let (ok, out, err) = run(&["robots", "--config", cfg.to_str().unwrap()], "");
     assert!(ok, "{err}");
     assert!(out.lines().any(|l| l == "cell-a"));
-    std::fs::write(&cfg, "[[robot]]\nname = \"cell-a\"\npreset = \"iiwa7\"\nbase = { xyz = [1.0, 0.0] }\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[[robot]]\nname = \"cell-a\"\npreset = \"iiwa7\"\nbase = { xyz = [1.0, 0.0] }\n",
+    )
+    .unwrap();
     let (ok, _, err) = run(&["robots", "--config", cfg.to_str().unwrap()], "");
     assert!(!ok && err.contains("robots.toml"), "{err}");
 }

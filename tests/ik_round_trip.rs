@@ -19,9 +19,17 @@ fn check(arm: &ArmModel, q: &JointVector) -> Result<(), TestCaseError> {
     let sols = target.solve(arm, alpha);
     for (i, s) in sols.iter().enumerate() {
         prop_assert_eq!(s.branch.index() as usize, i);
-        prop_assert!(s.q.iter().all(|v| v.is_finite() && *v > -std::f64::consts::PI - 1e-15 && *v <= std::f64::consts::PI));
+        prop_assert!(s.q.iter().all(|v| v.is_finite()
+            && *v > -std::f64::consts::PI - 1e-15
+            && *v <= std::f64::consts::PI));
         let (dp, dr) = pose_error(&forward_kinematics(arm, &s.q), &pose);
-        prop_assert!(dp < TOL_POSITION && dr < TOL_ROTATION, "branch {}: {} m, {} rad", i, dp, dr);
+        prop_assert!(
+            dp < TOL_POSITION && dr < TOL_ROTATION,
+            "branch {}: {} m, {} rad",
+            i,
+            dp,
+            dr
+        );
         if !s.singular.elbow && !s.singular.reference {
             let da = angle_diff(elbow_angle(arm, &s.q), alpha).abs();
             prop_assert!(da < TOL_ALPHA, "branch {}: alpha off by {}", i, da);
@@ -29,7 +37,12 @@ fn check(arm: &ArmModel, q: &JointVector) -> Result<(), TestCaseError> {
         let signs = s.branch.signs();
         for (k, j) in [1usize, 3, 5].into_iter().enumerate() {
             // A hinge within rounding of 0 may carry either sign.
-            prop_assert!(s.q[j] * signs[k] >= -1e-12, "branch {} joint {} has the wrong sign", i, j + 1);
+            prop_assert!(
+                s.q[j] * signs[k] >= -1e-12,
+                "branch {} joint {} has the wrong sign",
+                i,
+                j + 1
+            );
         }
     }
     let own = sols[Branch::of(q).index() as usize];

@@ -3,7 +3,9 @@
 //! half-line (stereographic).
 
 use crate::util::pose_error;
-use elbowroom::kinematics::{IkTarget, Unreachable, SINGULAR_TOL, augmented_jacobian, elbow_angle, forward_kinematics};
+use elbowroom::kinematics::{
+    IkTarget, SINGULAR_TOL, Unreachable, augmented_jacobian, elbow_angle, forward_kinematics,
+};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, pose_from_parts, rot_x, rot_y};
 use elbowroom::robot::{ArmModel, PRESET_NAMES, ReferenceDirection, preset};
 
@@ -17,16 +19,29 @@ fn assert_finite_and_exact(arm: &ArmModel, pose: &Pose, alpha: Real, what: &str)
         Ok(t) => t,
         // With d_se = d_ew the fully folded arm puts the wrist on the shoulder: the elbow may
         // be anywhere on a sphere, so this is a typed outcome rather than a solution.
-        Err(Unreachable::WristAtShoulder) if arm.d_se() == arm.d_ew() => return [false, true, false, false],
+        Err(Unreachable::WristAtShoulder) if arm.d_se() == arm.d_ew() => {
+            return [false, true, false, false];
+        }
         Err(e) => panic!("{what}: {e}"),
     };
     let mut any = [false; 4];
     for s in target.solve(arm, alpha) {
-        assert!(s.q.iter().all(|v| v.is_finite()), "{what}: NaN in {:?}", s.q);
+        assert!(
+            s.q.iter().all(|v| v.is_finite()),
+            "{what}: NaN in {:?}",
+            s.q
+        );
         let (dp, dr) = pose_error(&forward_kinematics(arm, &s.q), pose);
-        assert!(dp < TOL && dr < TOL, "{what}: branch {} off by {dp} m, {dr} rad", s.branch);
+        assert!(
+            dp < TOL && dr < TOL,
+            "{what}: branch {} off by {dp} m, {dr} rad",
+            s.branch
+        );
         let j = augmented_jacobian(arm, &s.q);
-        assert!(j.iter().all(|v| v.is_finite()), "{what}: Jacobian not finite");
+        assert!(
+            j.iter().all(|v| v.is_finite()),
+            "{what}: Jacobian not finite"
+        );
         any[0] |= s.singular.shoulder;
         any[1] |= s.singular.elbow;
         any[2] |= s.singular.wrist;
@@ -47,9 +62,19 @@ fn hinges_at_and_near_zero_and_pi() {
                     q[joint] = centre + e;
                     let pose = forward_kinematics(&arm, &q);
                     let alpha = elbow_angle(&arm, &q);
-                    let flags = assert_finite_and_exact(&arm, &pose, alpha, &format!("{name} q{} = {}", joint + 1, q[joint]));
+                    let flags = assert_finite_and_exact(
+                        &arm,
+                        &pose,
+                        alpha,
+                        &format!("{name} q{} = {}", joint + 1, q[joint]),
+                    );
                     if e.abs() < SINGULAR_TOL {
-                        assert!(flags[k], "{name} q{} = {}: not flagged", joint + 1, q[joint]);
+                        assert!(
+                            flags[k],
+                            "{name} q{} = {}: not flagged",
+                            joint + 1,
+                            q[joint]
+                        );
                     }
                 }
             }
@@ -117,7 +142,10 @@ fn stretched_and_folded_arm() {
         let dir = Vec3::new(0.6, -0.3, 0.5).normalize();
         let r = rot_x(1.0) * rot_y(0.3);
         // Stretched (approached from inside) and folded (approached from outside).
-        for (l, inward) in [(arm.d_se() + arm.d_ew(), -1.0), ((arm.d_se() - arm.d_ew()).abs().max(1e-3), 1.0)] {
+        for (l, inward) in [
+            (arm.d_se() + arm.d_ew(), -1.0),
+            ((arm.d_se() - arm.d_ew()).abs().max(1e-3), 1.0),
+        ] {
             for e in [0.0, 1e-12, 1e-9] {
                 let wrist = s + dir * (l + inward * e);
                 let flange = wrist + r.column(2) * arm.d_wf();

@@ -18,7 +18,7 @@
 
 use crate::kinematics::SINGULAR_TOL;
 use crate::kinematics::elbow::{ElbowCircle, Unreachable, elbow_circle};
-use crate::math::{JointVector, Mat3, PI, Pose, Real, rot_z, wrap_angle};
+use crate::math::{JointVector, Mat3, PI, Pose, Real, wrap_angle};
 use crate::robot::ArmModel;
 
 /// An IK branch: the signs of `(q2, q4, q6)`, encoded as an integer 0..7.
@@ -120,27 +120,33 @@ pub struct IkSolution {
     pub singular: Singularity,
 }
 
-/// ZYZ decomposition `M = Rz(a) Ry(b) Rz(c)` with `sin b ≥ 0`.
+/// ZYZ decomposition `M = Rz(a) Ry(b) Rz(c)` with `sin b ≥ 0`; returns `(a, b, c, sin b)`.
 ///
 /// `c` comes from the residual `Ry(b)ᵀ Rz(a)ᵀ M`, not from `M_31, M_32`, so `Rz(a)Ry(b)Rz(c)`
 /// reproduces `M` to rounding even when `sin b` is tiny and `a` is ill-determined.
 #[inline]
-fn zyz(m: &Mat3) -> (Real, Real, Real) {
-    let sb = m[(0, 2)].hypot(m[(1, 2)]);
-    let b = sb.atan2(m[(2, 2)]);
-    let a = if sb == 0.0 {
-        0.0
+fn zyz(m: &Mat3) -> (Real, Real, Real, Real) {
+    let (m13, m23, m33) = (m[(0, 2)], m[(1, 2)], m[(2, 2)]);
+    let sb = (m13 * m13 + m23 * m23).sqrt();
+    let b = sb.atan2(m33);
+    // (cos a, sin a) straight from the third column; no trig needed.
+    let (a, ca, sa) = if sb == 0.0 {
+        (0.0, 1.0, 0.0)
     } else {
-        m[(1, 2)].atan2(m[(0, 2)])
+        (m23.atan2(m13), m13 / sb, m23 / sb)
     };
-    let (sa, ca) = a.sin_cos();
-    let cb = m[(2, 2)];
     // Use the normalised (sin b, cos b) pair so the residual is an exact z rotation.
-    let nb = sb.hypot(cb);
-    let (sbn, cbn) = (sb / nb, cb / nb);
+    let nb = (sb * sb + m33 * m33).sqrt();
+    let (sbn, cbn) = (sb / nb, m33 / nb);
     let n11 = cbn * (ca * m[(0, 0)] + sa * m[(1, 0)]) - sbn * m[(2, 0)];
     let n21 = -sa * m[(0, 0)] + ca * m[(1, 0)];
-    (a, b, n21.atan2(n11))
+    (a, b, n21.atan2(n11), sbn)
+}
+
+/// `Rz(q4)` from its cosine and sine.
+#[inline]
+fn rot_z_cs(c: Real, s: Real) -> Mat3 {
+    Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 }
 
 /// A pose prepared for IK: the elbow circle and the flange rotation, computed once and reused
@@ -152,6 +158,9 @@ pub struct IkTarget {
     r07: Mat3,
     /// `|q4|`.
     q4_abs: Real,
+    /// `cos q4` and `|sin q4|`, kept so `Rz(q4)` needs no trig.
+    c4: Real,
+    s4_abs: Real,
 }
 
 impl IkTarget {
@@ -172,6 +181,8 @@ impl IkTarget {
             circle,
             r07: *base_from_flange.rotation.to_rotation_matrix().matrix(),
             q4_abs: s4.atan2(c4),
+            c4,
+            s4_abs: s4,
         })
     }
 
@@ -208,9 +219,9 @@ impl IkTarget {
         let s = model.alpha_signs();
         let q4 = s4 * self.q4_abs;
         let r03 = self.shoulder_rotation(model, alpha, s4);
-        let (a1, b1, c1) = zyz(&(r03 * model.c_shoulder().transpose()));
-        let r04 = r03 * rot_z(q4) * model.r_elbow();
-        let (a2, b2, c2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
+        let (a1, b1, c1, sin_b1) = zyz(&(r03 * model.c_shoulder().transpose()));
+        let r04 = r03 * rot_z_cs(self.c4, s4 * self.s4_abs) * model.r_elbow();
+        let (a2, b2, c2, sin_b2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
         let tau_s = -s[0] * s[1];
         let tau_w = -s[4] * s[5];
         // (q1, q2, q3) and its flip; likewise the wrist.
@@ -222,7 +233,7 @@ impl IkTarget {
             [a2, -s[4] * b2, tau_w * c2],
             [a2 + PI, s[4] * b2, tau_w * (c2 + PI)],
         ];
-        let elbow_singular = self.q4_abs.sin() < SINGULAR_TOL;
+        let elbow_singular = self.s4_abs < SINGULAR_TOL;
         let mut out = [IkSolution {
             q: JointVector::zeros(),
             branch: Branch(0),
@@ -249,9 +260,9 @@ impl IkTarget {
                     q,
                     branch: Branch::from_signs(g2, s4, g6),
                     singular: Singularity {
-                        shoulder: b1.sin() < SINGULAR_TOL,
+                        shoulder: sin_b1 < SINGULAR_TOL,
                         elbow: elbow_singular,
-                        wrist: b2.sin() < SINGULAR_TOL,
+                        wrist: sin_b2 < SINGULAR_TOL,
                         reference: self.circle.reference_singular,
                     },
                 };
@@ -280,9 +291,9 @@ impl IkTarget {
         let s = model.alpha_signs();
         let q4 = g4 * self.q4_abs;
         let r03 = self.shoulder_rotation(model, alpha, g4);
-        let (a1, b1, c1) = zyz(&(r03 * model.c_shoulder().transpose()));
-        let r04 = r03 * rot_z(q4) * model.r_elbow();
-        let (a2, b2, c2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
+        let (a1, b1, c1, sin_b1) = zyz(&(r03 * model.c_shoulder().transpose()));
+        let r04 = r03 * rot_z_cs(self.c4, g4 * self.s4_abs) * model.r_elbow();
+        let (a2, b2, c2, sin_b2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
         // zyz gives b ≥ 0, i.e. q2 = −σ1 b has sign −σ1; flip when the branch wants the other.
         let (q1, q2, q3) = if -s[0] * g2 > 0.0 {
             (a1, -s[0] * b1, c1)
@@ -307,9 +318,9 @@ impl IkTarget {
             q,
             branch,
             singular: Singularity {
-                shoulder: b1.sin() < SINGULAR_TOL,
-                elbow: self.q4_abs.sin() < SINGULAR_TOL,
-                wrist: b2.sin() < SINGULAR_TOL,
+                shoulder: sin_b1 < SINGULAR_TOL,
+                elbow: self.s4_abs < SINGULAR_TOL,
+                wrist: sin_b2 < SINGULAR_TOL,
                 reference: self.circle.reference_singular,
             },
         }
@@ -360,7 +371,7 @@ pub fn solve_ik_branch(
 mod tests {
     use super::*;
     use crate::kinematics::{elbow_angle, forward_kinematics};
-    use crate::math::{angle_diff, rot_y};
+    use crate::math::{angle_diff, rot_y, rot_z};
     use crate::robot::{PRESET_NAMES, preset};
 
     #[test]
@@ -370,7 +381,7 @@ mod tests {
                 let a = k as Real * 0.31 - 3.0;
                 let c = k as Real * -0.17 + 2.0;
                 let m = rot_z(a) * rot_y(b) * rot_z(c);
-                let (a2, b2, c2) = zyz(&m);
+                let (a2, b2, c2, sin_b2) = zyz(&m);
                 let back = rot_z(a2) * rot_y(b2) * rot_z(c2);
                 assert!((back - m).abs().max() < 1e-14, "b = {b}");
             }
