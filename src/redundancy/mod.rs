@@ -1,1 +1,9 @@
 //! Redundancy resolution over the elbow angle: safe arcs, arc choice, selection, paths.
+//!
+//! - [`arcs`]: [`ArcSet`], closed sets of arcs on the circle of elbow angles.
+//! - [`planes`]: safe-side half-spaces and the elbow arcs that keep the links on their safe side.
+//! - [`joint_limits`]: the exact elbow arcs inside the joint limits, per IK branch.
+
+pub mod arcs;
+
+pub use arcs::{ArcSet, Arcs, CONTAINS_TOL};
