@@ -5,5 +5,7 @@
 //! - [`joint_limits`]: the exact elbow arcs inside the joint limits, per IK branch.
 
 pub mod arcs;
+pub mod planes;
 
 pub use arcs::{ArcSet, Arcs, CONTAINS_TOL};
+pub use planes::{FixedPoint, Plane, PlaneArcs, PlaneError, Violation, plane_arc, plane_safe_arcs};
