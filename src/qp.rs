@@ -1379,7 +1379,7 @@ mod tests {
 
     #[test]
     fn elbow_matches_brute_force_on_random_problems() {
-        let mut rng = StdRng::seed_from_u64(0x_e1b0);
+        let mut rng = StdRng::seed_from_u64(0xe1b0);
         for _ in 0..8 {
             let s = random_settings(&mut rng);
             let mut qp = ElbowQp::new(s).unwrap();
@@ -1745,7 +1745,7 @@ mod tests {
 
     #[test]
     fn path_random_problems_are_feasible_and_locally_optimal() {
-        let mut rng = StdRng::seed_from_u64(0x_9a7);
+        let mut rng = StdRng::seed_from_u64(0x9a7);
         let s = PathQpSettings::default();
         for &n in &[1, 2, 3, 5, 20, 200] {
             for _ in 0..6 {
