@@ -1,1 +1,16 @@
 //! The scene of obstacles (parry3d-f64) and the signed clearance of the arm's link capsules.
+//!
+//! - [`scene`]: obstacle shapes with poses, validated once; parry shapes and world AABBs built
+//!   on insertion; a version counter bumped by every change.
+//! - [`clearance`](mod@clearance): the links as world-frame capsules (S–E, E–W, W–tool), the signed clearance
+//!   of each link–obstacle pair (negative when penetrating) within an influence distance, and
+//!   its derivative in the elbow angle α for the resolver's linearisation.
+
+pub mod clearance;
+pub mod scene;
+
+pub use clearance::{
+    ClearanceReport, ClearanceSummary, Link, LinkCapsule, LinkCapsules, PairClearance, PairSlope,
+    SlopeReport, clearance, clearance_and_slope, clearance_and_slope_into, clearance_into,
+};
+pub use scene::{Obstacle, ObstacleShape, Scene, SceneError, WorldAabb};
