@@ -10,9 +10,14 @@
 
 mod config;
 mod presets;
+mod urdf;
 
 pub use config::{Catalogue, ConfigError};
 pub use presets::{PRESET_NAMES, preset};
+pub use urdf::{
+    DEFAULT_LINK_RADII, EXACT_TOLERANCE, SrsCheck, SrsCheckKind, UrdfArm, UrdfError, UrdfOptions,
+    UrdfReport, UrdfSource, arm_from_urdf,
+};
 
 use crate::math::{JointVector, Mat3, PI, Pose, Real, Vec3, rot_x, wrap_angle};
 
