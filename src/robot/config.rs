@@ -1,7 +1,9 @@
-//! The robot catalogue: the built-in presets plus robots from a TOML file.
+//! The robot catalogue: the built-in presets plus robots from a TOML file or a URDF.
 //!
-//! The file format is documented in the README ("Robot file format"). Every error names the file,
-//! the robot, the key and the reason; nothing in here panics on bad input.
+//! The file format is documented in the README ("Robot file format"). A `[[robot]]` entry is a
+//! preset, seven `[[robot.joint]]` DH rows, or a URDF (`urdf = "arm.urdf"`, relative to the TOML
+//! file, with optional `base_link`, `tip_link`, `tolerance`); see [`arm_from_urdf`]. Every error
+//! names the file, the robot, the key and the reason; nothing in here panics on bad input.
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +11,7 @@ use serde::Deserialize;
 
 use super::{
     ArmModel, ArmSpec, DhRow, JointMap, LinkRadii, ModelError, PRESET_NAMES, ReferenceDirection,
-    preset,
+    UrdfError, UrdfOptions, UrdfReport, UrdfSource, arm_from_urdf, preset,
 };
 use crate::math::{PI, Pose, Real, Vec3};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
@@ -47,6 +49,14 @@ pub enum ConfigError {
         /// What is wrong and how to fix it.
         reason: String,
     },
+    /// A URDF given directly (not through a TOML entry) does not give an SRS arm.
+    #[error("{file}: {source}")]
+    Urdf {
+        /// The URDF's path.
+        file: PathBuf,
+        /// Why.
+        source: UrdfError,
+    },
     /// The name asked for is not in the catalogue.
     #[error("unknown robot `{name}` (known: {known})")]
     UnknownRobot {
@@ -61,6 +71,8 @@ pub enum ConfigError {
 #[derive(Debug, Clone)]
 pub struct Catalogue {
     robots: Vec<ArmModel>,
+    /// How each robot that came from a URDF was derived, by robot name.
+    urdf_reports: Vec<(String, UrdfReport)>,
 }
 
 impl Default for Catalogue {
@@ -77,24 +89,78 @@ impl Catalogue {
                 .iter()
                 .map(|n| preset(n).expect("every preset name has a preset"))
                 .collect(),
+            urdf_reports: Vec::new(),
         }
     }
 
-    /// The presets plus the robots of a TOML file.
+    /// The presets plus the robots of a TOML file, or of a URDF when `path` ends in `.urdf`.
+    ///
+    /// A URDF given directly is one robot: its base link is the root of the URDF's tree, its tip
+    /// the single leaf reached through seven revolute joints, its name the URDF's `<robot name>`,
+    /// and it must be exactly SRS (to [`EXACT_TOLERANCE`](super::EXACT_TOLERANCE)); use a TOML
+    /// entry to choose links, a name or a tolerance.
     ///
     /// # Errors
-    /// [`ConfigError`] naming the file, robot, key and reason.
+    /// [`ConfigError`] naming the file, robot, key and reason; [`ConfigError::Urdf`] for a URDF.
     pub fn with_file(path: &Path) -> Result<Self, ConfigError> {
+        let mut cat = Self::builtin();
+        let is_urdf = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("urdf"));
+        if is_urdf {
+            let arm = arm_from_urdf(UrdfSource::File(path), &UrdfOptions::default()).map_err(
+                |source| ConfigError::Urdf {
+                    file: path.to_owned(),
+                    source,
+                },
+            )?;
+            let name = arm.model.name().to_owned();
+            cat.push(arm.model, Some(arm.report))
+                .map_err(|reason| ConfigError::Invalid {
+                    file: path.to_owned(),
+                    robot: name,
+                    key: "robot name".into(),
+                    reason,
+                })?;
+            return Ok(cat);
+        }
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             file: path.to_owned(),
             source,
         })?;
-        let mut cat = Self::builtin();
         cat.add_toml(&text, path)?;
         Ok(cat)
     }
 
-    /// Adds the robots of a TOML document; `file` is only used in messages.
+    /// Adds a robot unless its name is taken; the error is the reason, for a message.
+    fn push(&mut self, model: ArmModel, report: Option<UrdfReport>) -> Result<(), String> {
+        if self.robots.iter().any(|m| m.name() == model.name()) {
+            return Err(format!(
+                "`{}` is already in the catalogue (built-in: {}); pick another name, \
+                 or use `preset = \"{}\"` to start from it",
+                model.name(),
+                PRESET_NAMES.join(", "),
+                model.name()
+            ));
+        }
+        if let Some(r) = report {
+            self.urdf_reports.push((model.name().to_owned(), r));
+        }
+        self.robots.push(model);
+        Ok(())
+    }
+
+    /// How the robot called `name` was derived from its URDF (its SRS offset, model error and
+    /// notes), or `None` when it did not come from a URDF.
+    pub fn urdf_report(&self, name: &str) -> Option<&UrdfReport> {
+        self.urdf_reports
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, r)| r)
+    }
+
+    /// Adds the robots of a TOML document; `file` is used in messages and to resolve `urdf`
+    /// paths (relative to its directory).
     ///
     /// # Errors
     /// [`ConfigError::Parse`] or [`ConfigError::Invalid`].
@@ -111,20 +177,10 @@ impl Catalogue {
                 key: key.to_owned(),
                 reason,
             };
-            let model = r.into_model().map_err(|(k, why)| invalid(&k, why))?;
-            if self.robots.iter().any(|m| m.name() == model.name()) {
-                return Err(invalid(
-                    "name",
-                    format!(
-                        "`{}` is already in the catalogue (built-in: {}); pick another name, \
-                         or use `preset = \"{}\"` to start from it",
-                        model.name(),
-                        PRESET_NAMES.join(", "),
-                        model.name()
-                    ),
-                ));
-            }
-            self.robots.push(model);
+            let dir = file.parent().unwrap_or(Path::new(""));
+            let (model, report) = r.into_model(dir).map_err(|(k, why)| invalid(&k, why))?;
+            self.push(model, report)
+                .map_err(|reason| invalid("name", reason))?;
         }
         Ok(())
     }
@@ -166,6 +222,12 @@ struct FileToml {
 struct RobotToml {
     name: Option<String>,
     preset: Option<String>,
+    /// A URDF file, relative to the TOML file's directory.
+    urdf: Option<PathBuf>,
+    base_link: Option<String>,
+    tip_link: Option<String>,
+    /// Metres; only with `urdf`.
+    tolerance: Option<Real>,
     #[serde(default)]
     joint: Vec<JointToml>,
     link_radii: Option<RadiiToml>,
@@ -277,12 +339,89 @@ impl PoseToml {
 }
 
 impl RobotToml {
-    fn into_model(self) -> Result<ArmModel, KeyError> {
+    /// The URDF-derived spec and its report, when `urdf` is given.
+    fn urdf_spec(&self, dir: &Path) -> Result<Option<(ArmSpec, UrdfReport)>, KeyError> {
+        let Some(rel) = &self.urdf else {
+            for (key, given) in [
+                ("base_link", self.base_link.is_some()),
+                ("tip_link", self.tip_link.is_some()),
+                ("tolerance", self.tolerance.is_some()),
+            ] {
+                if given {
+                    return Err((key.into(), "only used with `urdf = \"path\"`".into()));
+                }
+            }
+            return Ok(None);
+        };
+        if self.preset.is_some() || !self.joint.is_empty() {
+            return Err((
+                "urdf".into(),
+                "a robot with `urdf` takes its joints from the URDF; drop `preset` and the \
+                 [[robot.joint]] tables"
+                    .into(),
+            ));
+        }
+        let path = dir.join(rel);
+        let options = UrdfOptions {
+            base_link: self.base_link.clone(),
+            tip_link: self.tip_link.clone(),
+            tolerance: self.tolerance,
+            name: self.name.clone(),
+            link_radii: None,
+            reference: None,
+        };
+        let arm = arm_from_urdf(UrdfSource::File(&path), &options).map_err(|e| {
+            let key = match &e {
+                UrdfError::MissingLink { role, .. } => role.replace(' ', "_"),
+                UrdfError::Tip(_) => "tip_link".into(),
+                UrdfError::Tolerance(_) | UrdfError::NotSrs { .. } => "urdf / tolerance".into(),
+                _ => "urdf".into(),
+            };
+            (key, format!("{}: {e}", path.display()))
+        })?;
+        Ok(Some((arm.model.spec().clone(), arm.report)))
+    }
+
+    fn into_model(self, dir: &Path) -> Result<(ArmModel, Option<UrdfReport>), KeyError> {
+        let from_urdf = self.urdf_spec(dir)?;
         let name = self
             .name
             .clone()
+            .or_else(|| from_urdf.as_ref().map(|(s, _)| s.name.clone()))
             .ok_or_else(|| ("name".to_string(), "every robot needs a name".to_string()))?;
-        let mut spec = match &self.preset {
+        let (mut spec, report) = match (from_urdf, &self.preset) {
+            (Some((spec, report)), _) => (spec, Some(report)),
+            (None, preset_name) => (self.dh_or_preset_spec(preset_name, &name)?, None),
+        };
+        spec.name = name;
+        if let Some(r) = &self.link_radii {
+            spec.link_radii = LinkRadii {
+                upper_arm: r.upper_arm,
+                forearm: r.forearm,
+                hand: r.hand,
+            };
+        }
+        // For a URDF robot `base` places the URDF base link in the world and `tool` is a frame on
+        // the tip link, so both compose with what the URDF gives.
+        if let Some(b) = &self.base {
+            spec.world_from_base = b.to_pose("base")? * spec.world_from_base;
+        }
+        if let Some(t) = &self.tool {
+            spec.flange_from_tool *= t.to_pose("tool")?;
+        }
+        if let Some(r) = &self.reference {
+            spec.reference = r.to_reference()?;
+        }
+        let model = ArmModel::new(spec).map_err(model_error_key)?;
+        Ok((model, report))
+    }
+
+    fn dh_or_preset_spec(
+        &self,
+        preset_name: &Option<String>,
+        name: &str,
+    ) -> Result<ArmSpec, KeyError> {
+        let spec = match preset_name {
             Some(p) => {
                 let base = preset(p).ok_or_else(|| {
                     (
@@ -383,7 +522,7 @@ impl RobotToml {
                     }
                 }
                 ArmSpec {
-                    name: name.clone(),
+                    name: name.to_owned(),
                     dh,
                     lower,
                     upper,
@@ -400,49 +539,38 @@ impl RobotToml {
                 }
             }
         };
-        spec.name = name;
-        if let Some(r) = &self.link_radii {
-            spec.link_radii = LinkRadii {
-                upper_arm: r.upper_arm,
-                forearm: r.forearm,
-                hand: r.hand,
-            };
-        }
-        if let Some(b) = &self.base {
-            spec.world_from_base = b.to_pose("base")?;
-        }
-        if let Some(t) = &self.tool {
-            spec.flange_from_tool = t.to_pose("tool")?;
-        }
-        if let Some(r) = &self.reference {
-            spec.reference = match r.kind.as_str() {
-                "conventional" => {
-                    if r.e_t.is_some() || r.e_r.is_some() {
-                        return Err(("reference".into(), "conventional takes no e_t / e_r".into()));
-                    }
-                    ReferenceDirection::Conventional
+        Ok(spec)
+    }
+}
+
+impl ReferenceToml {
+    fn to_reference(&self) -> Result<ReferenceDirection, KeyError> {
+        Ok(match self.kind.as_str() {
+            "conventional" => {
+                if self.e_t.is_some() || self.e_r.is_some() {
+                    return Err(("reference".into(), "conventional takes no e_t / e_r".into()));
                 }
-                "stereographic" => {
-                    let ReferenceDirection::Stereographic {
-                        e_t: dt, e_r: dr, ..
-                    } = ReferenceDirection::into_mount()
-                    else {
-                        unreachable!("into_mount is stereographic")
-                    };
-                    ReferenceDirection::Stereographic {
-                        e_t: r.e_t.map(Vec3::from).unwrap_or(dt),
-                        e_r: r.e_r.map(Vec3::from).unwrap_or(dr),
-                    }
+                ReferenceDirection::Conventional
+            }
+            "stereographic" => {
+                let ReferenceDirection::Stereographic {
+                    e_t: dt, e_r: dr, ..
+                } = ReferenceDirection::into_mount()
+                else {
+                    unreachable!("into_mount is stereographic")
+                };
+                ReferenceDirection::Stereographic {
+                    e_t: self.e_t.map(Vec3::from).unwrap_or(dt),
+                    e_r: self.e_r.map(Vec3::from).unwrap_or(dr),
                 }
-                other => {
-                    return Err((
-                        "reference.kind".into(),
-                        format!("`{other}`: expected \"conventional\" or \"stereographic\""),
-                    ));
-                }
-            };
-        }
-        ArmModel::new(spec).map_err(model_error_key)
+            }
+            other => {
+                return Err((
+                    "reference.kind".into(),
+                    format!("`{other}`: expected \"conventional\" or \"stereographic\""),
+                ));
+            }
+        })
     }
 }
 
@@ -533,6 +661,103 @@ tool = { xyz = [0.0, 0.0, 0.15], quat_xyzw = [0.0, 0.0, 0.0, 1.0] }
 
     fn err(text: &str) -> String {
         load(text).unwrap_err().to_string()
+    }
+
+    fn data(name: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(name)
+    }
+
+    /// Issue "Robots from URDF": TOML entries that point at URDFs.
+    #[test]
+    fn urdf_entries_load_relative_to_the_toml() {
+        let toml = r#"
+[[robot]]
+name = "kuka"
+urdf = "iiwa14.urdf"
+base_link = "iiwa_link_0"
+tip_link = "iiwa_link_ee"
+link_radii = { upper_arm = 0.09, forearm = 0.08, hand = 0.07 }
+base = { xyz = [0.0, 0.0, 0.8] }
+tool = { xyz = [0.0, 0.0, 0.1] }
+
+[[robot]]
+urdf = "offset_wrist.urdf"
+tolerance = 0.02
+"#;
+        let mut c = Catalogue::builtin();
+        c.add_toml(toml, &data("robots.toml")).unwrap();
+        let k = c.get("kuka").unwrap();
+        assert!((k.d_se() - 0.42).abs() < 1e-12);
+        assert_eq!(k.link_radii().hand, 0.07);
+        // base and tool compose with the URDF's: straight up, the tool is 0.8 + 1.306 + 0.1 high.
+        let up = crate::kinematics::world_from_tool(k, &k.joint_map().to_dh(&Default::default()));
+        assert!((up.translation.vector - Vec3::new(0.0, 0.0, 2.206)).norm() < 1e-12);
+        assert!(c.urdf_report("kuka").unwrap().residual < 1e-12);
+        let w = c
+            .urdf_report("offset_wrist")
+            .expect("named after the URDF robot");
+        assert!(w.offset > 0.01 && w.residual > 0.01, "{w}");
+        assert!(c.urdf_report("paper").is_none());
+    }
+
+    #[test]
+    fn urdf_file_loads_directly() {
+        let c = Catalogue::with_file(&data("paper_arm.urdf")).unwrap();
+        let m = c.get("paper_arm_urdf").unwrap();
+        assert_eq!(m.alpha_signs(), c.get("paper").unwrap().alpha_signs());
+        assert_eq!(c.urdf_report("paper_arm_urdf").unwrap().tip_link, "flange");
+        let e = Catalogue::with_file(&data("offset_wrist.urdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("offset_wrist.urdf") && e.contains("axes 5, 6, 7") && e.contains(" m"),
+            "{e}"
+        );
+        let e = Catalogue::with_file(Path::new("/no/such/arm.urdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("/no/such/arm.urdf") && e.contains("cannot read"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn bad_urdf_entries_name_file_key_and_reason() {
+        let toml_file = data("robots.toml");
+        let err = |text: &str| {
+            let mut c = Catalogue::builtin();
+            c.add_toml(text, &toml_file).unwrap_err().to_string()
+        };
+        let e = err("[[robot]]\nurdf = \"offset_wrist.urdf\"\n");
+        assert!(
+            e.contains("robots.toml")
+                && e.contains("offset_wrist")
+                && e.contains("tolerance")
+                && e.contains("0.0133 m"),
+            "{e}"
+        );
+        let e = err("[[robot]]\nname = \"x\"\nurdf = \"missing.urdf\"\n");
+        assert!(e.contains("robot `x`") && e.contains("missing.urdf"), "{e}");
+        let e = err("[[robot]]\nname = \"x\"\nurdf = \"iiwa14.urdf\"\ntip_link = \"hand\"\n");
+        assert!(
+            e.contains("tip_link") && e.contains("no link `hand`"),
+            "{e}"
+        );
+        let e =
+            err("[[robot]]\nname = \"x\"\nurdf = \"iiwa14.urdf\"\ntip_link = \"iiwa_link_6\"\n");
+        assert!(e.contains("found 6 revolute joints"), "{e}");
+        let e = err("[[robot]]\nname = \"x\"\nurdf = \"iiwa14.urdf\"\npreset = \"iiwa14\"\n");
+        assert!(e.contains("drop `preset`"), "{e}");
+        let e = err("[[robot]]\nname = \"x\"\npreset = \"iiwa14\"\ntolerance = 0.1\n");
+        assert!(
+            e.contains("tolerance") && e.contains("only used with"),
+            "{e}"
+        );
+        let e = err("[[robot]]\nurdf = \"paper_arm.urdf\"\n[[robot]]\nurdf = \"paper_arm.urdf\"\n");
+        assert!(e.contains("already"), "{e}");
     }
 
     #[test]

@@ -536,11 +536,18 @@ impl<'a> Tree<'a> {
             };
             let joints = || path.iter().map(|&j| &self.robot.joints[j].joint_type);
             let revolute = joints().filter(|t| is_revolute(t)).count();
-            let fixed_or_revolute = joints().all(|t| is_revolute(t) || *t == urdf_rs::JointType::Fixed);
-            if revolute == 7 && fixed_or_revolute {
-                found.push(name);
-            } else {
-                other.push(format!("`{name}` ({revolute} revolute)"));
+            let other_kind = path
+                .iter()
+                .map(|&j| &self.robot.joints[j])
+                .find(|j| !is_revolute(&j.joint_type) && j.joint_type != urdf_rs::JointType::Fixed);
+            match other_kind {
+                None if revolute == 7 => found.push(name),
+                None => other.push(format!("`{name}` ({revolute} revolute)")),
+                Some(j) => other.push(format!(
+                    "`{name}` ({revolute} revolute, `{}` is {})",
+                    j.name,
+                    joint_kind(&j.joint_type)
+                )),
             }
         }
         match found.as_slice() {
@@ -745,7 +752,10 @@ fn derive(
         return Err(UrdfError::NotSrs {
             offset,
             tolerance,
-            failures: checks.into_iter().filter(|c| c.offset > tolerance).collect(),
+            failures: checks
+                .into_iter()
+                .filter(|c| c.offset > tolerance)
+                .collect(),
         });
     }
 
@@ -787,8 +797,18 @@ fn derive(
         q0[i - 1] = x_prev.cross(&x).dot(&z[i - 1]).atan2(x_prev.dot(&x));
         x_prev = x;
     }
+    // Offsets that are a quarter-turn multiple up to rounding are made exact, so a URDF written
+    // in the DH convention gets the identity map (a change of < 1e-14 rad).
+    let snap = |x: Real| {
+        let quarter = (x / (PI / 2.0)).round() * (PI / 2.0);
+        if (x - quarter).abs() < 1e-14 {
+            quarter
+        } else {
+            x
+        }
+    };
     let joint_map = JointMap {
-        offset: std::array::from_fn(|k| q0[k]),
+        offset: std::array::from_fn(|k| snap(q0[k])),
         sign: std::array::from_fn(|k| sign_of(z[k].dot(&u[k]))),
     };
 
@@ -990,9 +1010,12 @@ mod tests {
         for (a, b) in m.spec().dh.iter().zip(&paper.spec().dh) {
             assert!((a.d - b.d).abs() < 1e-12 && (a.alpha - b.alpha).abs() < 1e-12);
         }
-        assert!(m.joint_map().offset.iter().all(|o| o.abs() < 1e-12));
-        assert_eq!(m.joint_map().sign, [1.0; 7]);
-        assert!(arm.offset() < 1e-12 && arm.residual() < 1e-12, "{}", arm.report);
+        assert!(m.joint_map().is_identity(), "{:?}", m.joint_map());
+        assert!(
+            arm.offset() < 1e-12 && arm.residual() < 1e-12,
+            "{}",
+            arm.report
+        );
         let mut rng = Rng(1);
         let path = urdf_rs::read_file(data("paper_arm.urdf")).unwrap();
         for _ in 0..200 {
@@ -1012,6 +1035,9 @@ mod tests {
         let m = &arm.model;
         assert_eq!(arm.report.base_link, "world");
         assert_eq!(arm.report.tip_link, "iiwa_link_ee");
+        // KUKA's joint convention turns out to be the preset's DH one (Faria et al.).
+        assert_eq!(m.alpha_signs(), iiwa.alpha_signs());
+        assert!(m.joint_map().is_identity(), "{:?}", m.joint_map());
         for (got, want) in [
             (m.d_bs(), 0.36),
             (m.d_se(), 0.42),
@@ -1095,7 +1121,11 @@ mod tests {
         };
         assert!(*offset > 0.005 && *offset <= 0.02, "{offset}");
         assert!(msg.contains(&format!("{offset:.4} m")), "{msg}");
-        assert!(failures.iter().all(|c| c.axes.contains(&6) || c.axes.contains(&7) || c.axes.contains(&5)));
+        assert!(
+            failures
+                .iter()
+                .all(|c| c.axes.contains(&6) || c.axes.contains(&7) || c.axes.contains(&5))
+        );
         // With a tolerance the nearest SRS model is accepted and its error reported.
         let opts = UrdfOptions {
             tolerance: Some(0.05),
@@ -1103,12 +1133,24 @@ mod tests {
         };
         let arm = load("offset_wrist.urdf", &opts).unwrap();
         assert!((arm.offset() - offset).abs() < 1e-15);
-        assert!(arm.residual() > 1e-3 && arm.residual() < 0.1, "{}", arm.report);
+        assert!(
+            arm.residual() > 1e-3 && arm.residual() < 0.1,
+            "{}",
+            arm.report
+        );
         let report = arm.report.to_string();
-        assert!(report.contains("accepted within tolerance: axes 5, 6, 7"), "{report}");
+        assert!(
+            report.contains("accepted within tolerance: axes 5, 6, 7"),
+            "{report}"
+        );
         eprintln!("{msg}\n{report}");
         let at_zero = model_fk(&arm, &JointVector::zeros());
-        let urdf = urdf_fk(&urdf_rs::read_file(data("offset_wrist.urdf")).unwrap(), "base_link", "flange", &JointVector::zeros());
+        let urdf = urdf_fk(
+            &urdf_rs::read_file(data("offset_wrist.urdf")).unwrap(),
+            "base_link",
+            "flange",
+            &JointVector::zeros(),
+        );
         assert!((at_zero - urdf).abs().max() < 1e-12, "exact at q = 0");
     }
 
@@ -1137,17 +1179,35 @@ mod tests {
                 ..d.clone()
             },
         );
-        assert!(e.contains("no link `gripper`") && e.contains("flange"), "{e}");
+        assert!(
+            e.contains("no link `gripper`") && e.contains("flange"),
+            "{e}"
+        );
         let six = UrdfOptions {
             tip_link: Some("link6".into()),
             ..d.clone()
         };
         let e = err_of(&paper, &six);
-        assert!(e.contains("found 6 revolute joints") && e.contains("j6"), "{e}");
-        let e = err_of(&paper.replace("name=\"j3\" type=\"continuous\"", "name=\"j3\" type=\"prismatic\""), &d);
-        assert!(e.contains("leaves") || e.contains("prismatic"), "{e}");
+        assert!(
+            e.contains("found 6 revolute joints") && e.contains("j6"),
+            "{e}"
+        );
         let e = err_of(
-            &paper.replace("name=\"j3\" type=\"continuous\"", "name=\"j3\" type=\"prismatic\""),
+            &paper.replace(
+                "name=\"j3\" type=\"continuous\"",
+                "name=\"j3\" type=\"prismatic\"",
+            ),
+            &d,
+        );
+        assert!(
+            e.contains("`j3` is prismatic") && e.contains("tip_link"),
+            "{e}"
+        );
+        let e = err_of(
+            &paper.replace(
+                "name=\"j3\" type=\"continuous\"",
+                "name=\"j3\" type=\"prismatic\"",
+            ),
             &UrdfOptions {
                 tip_link: Some("flange".into()),
                 ..d.clone()
@@ -1163,9 +1223,18 @@ mod tests {
             },
         );
         assert!(e.contains("not below"), "{e}");
-        let e = err_of(&paper.replace("<axis xyz=\"0 0 1\"/></joint>\n  <joint name=\"j2\"", "<axis xyz=\"0 0 0\"/></joint>\n  <joint name=\"j2\""), &d);
+        let e = err_of(
+            &paper.replace(
+                "<axis xyz=\"0 0 1\"/></joint>\n  <joint name=\"j2\"",
+                "<axis xyz=\"0 0 0\"/></joint>\n  <joint name=\"j2\"",
+            ),
+            &d,
+        );
         assert!(e.contains("`j1`") && e.contains("axis"), "{e}");
-        let limited = text("paper_offset.urdf").replace("lower=\"-2.0\" upper=\"2.0\"", "lower=\"2.0\" upper=\"-2.0\"");
+        let limited = text("paper_offset.urdf").replace(
+            "lower=\"-2.0\" upper=\"2.0\"",
+            "lower=\"2.0\" upper=\"-2.0\"",
+        );
         let e = err_of(&limited, &d);
         assert!(e.contains("`a2`") && e.contains("lower < upper"), "{e}");
         let e = err_of(
@@ -1179,7 +1248,10 @@ mod tests {
         let e = arm_from_urdf(UrdfSource::File(Path::new("/no/such.urdf")), &d)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("/no/such.urdf") && e.contains("cannot read"), "{e}");
+        assert!(
+            e.contains("/no/such.urdf") && e.contains("cannot read"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1192,7 +1264,9 @@ mod tests {
             let _ = arm_from_urdf(UrdfSource::Text(&s), &d);
         }
         for (i, bad) in ["nan", "inf", "-inf", "1e308", "", "x"].iter().enumerate() {
-            let s = paper.replacen("0.328", bad, 1).replacen("1.5", bad, 1 + i % 2);
+            let s = paper
+                .replacen("0.328", bad, 1)
+                .replacen("1.5", bad, 1 + i % 2);
             let _ = arm_from_urdf(UrdfSource::Text(&s), &d);
         }
     }
