@@ -381,7 +381,7 @@ mod tests {
                 let a = k as Real * 0.31 - 3.0;
                 let c = k as Real * -0.17 + 2.0;
                 let m = rot_z(a) * rot_y(b) * rot_z(c);
-                let (a2, b2, c2, sin_b2) = zyz(&m);
+                let (a2, b2, c2, _) = zyz(&m);
                 let back = rot_z(a2) * rot_y(b2) * rot_z(c2);
                 assert!((back - m).abs().max() < 1e-14, "b = {b}");
             }
