@@ -260,13 +260,14 @@ struct RadiiToml {
     hand: Real,
 }
 
+/// A pose as written in TOML/JSON files: `xyz` (m) and one of `rpy`, `rpy_deg`, `quat_xyzw`.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct PoseToml {
-    xyz: Option<[Real; 3]>,
-    rpy: Option<[Real; 3]>,
-    rpy_deg: Option<[Real; 3]>,
-    quat_xyzw: Option<[Real; 4]>,
+pub(crate) struct PoseToml {
+    pub(crate) xyz: Option<[Real; 3]>,
+    pub(crate) rpy: Option<[Real; 3]>,
+    pub(crate) rpy_deg: Option<[Real; 3]>,
+    pub(crate) quat_xyzw: Option<[Real; 4]>,
 }
 
 #[derive(Deserialize)]
@@ -277,7 +278,7 @@ struct ReferenceToml {
     e_r: Option<[Real; 3]>,
 }
 
-type KeyError = (String, String);
+pub(crate) type KeyError = (String, String);
 
 /// Exactly one of a radian key and a degree key (or neither, then `default`).
 fn angle(
@@ -299,7 +300,7 @@ fn angle(
 }
 
 impl PoseToml {
-    fn to_pose(&self, key: &str) -> Result<Pose, KeyError> {
+    pub(crate) fn to_pose(&self, key: &str) -> Result<Pose, KeyError> {
         let xyz = self.xyz.unwrap_or([0.0; 3]);
         let t = Translation3::new(xyz[0], xyz[1], xyz[2]);
         let given = [

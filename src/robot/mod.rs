@@ -8,7 +8,7 @@
 //! Frames: the DH base frame is *base*; the last DH frame is *flange*. The model also carries the
 //! base's pose in the world (`world_from_base`) and an optional tool (`flange_from_tool`).
 
-mod config;
+pub(crate) mod config;
 mod presets;
 mod urdf;
 

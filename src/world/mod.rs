@@ -14,3 +14,8 @@ pub use clearance::{
     SlopeReport, clearance, clearance_and_slope, clearance_and_slope_into, clearance_into,
 };
 pub use scene::{Obstacle, ObstacleShape, Scene, SceneError, WorldAabb};
+pub mod environment;
+pub mod file;
+
+pub use environment::{World, min_plane_distance, plane_in_base};
+pub use file::{WorldFileError, load_world, parse_world};
