@@ -64,6 +64,166 @@ fn parse_numbers<const N: usize>(text: &str) -> Result<[Real; N], String> {
     Ok(out)
 }
 
+/// Parses a pose row `T11..T44[,dt]`: 16 numbers, or 17 with the time step (seconds).
+fn parse_pose_row(text: &str, default_dt: Real) -> Result<(crate::math::Pose, Real), String> {
+    let n = text.split(',').count();
+    let (m, dt) = match n {
+        16 => (parse_numbers::<16>(text)?, default_dt),
+        17 => {
+            let v = parse_numbers::<17>(text)?;
+            let mut m = [0.0; 16];
+            m.copy_from_slice(&v[..16]);
+            (m, v[16])
+        }
+        _ => return Err(format!("expected 16 numbers (T11..T44) or 17 (T11..T44,dt), found {n}")),
+    };
+    if !(dt > 0.0) {
+        return Err(format!("dt = {dt} s must be > 0"));
+    }
+    let pose = pose_from_matrix(&Matrix4::from_row_slice(&m))
+        .map_err(|e| format!("T is not a rigid transform: {e}"))?;
+    Ok((pose, dt))
+}
+
+/// The resolve/path output header.
+pub const RESOLVE_HEADER: &str = "row,outcome,branch,alpha,q1,q2,q3,q4,q5,q6,q7,min_clearance";
+
+fn push_resolved(
+    buf: &mut String,
+    model: &ArmModel,
+    row: usize,
+    outcome: crate::redundancy::Outcome,
+    branch: Option<Branch>,
+    alpha: Option<Real>,
+    q: Option<&JointVector>,
+    min_clearance: Option<Real>,
+) {
+    use std::fmt::Write as _;
+    let _ = write!(buf, "{row},{}", outcome.name());
+    match branch {
+        Some(b) => {
+            let _ = write!(buf, ",{b}");
+        }
+        None => buf.push(','),
+    }
+    match alpha {
+        Some(a) => {
+            let _ = write!(buf, ",{a}");
+        }
+        None => buf.push(','),
+    }
+    match q {
+        Some(q) => push_joints(buf, &model.joint_map().from_dh(q)),
+        None => buf.push_str(",,,,,,,"),
+    }
+    match min_clearance {
+        Some(c) => {
+            let _ = writeln!(buf, ",{c}");
+        }
+        None => buf.push_str(",\n"),
+    }
+}
+
+/// `elbowroom resolve`: pose rows in, one resolved row out per pose (online, with state).
+///
+/// Non-`ok` rows carry the last safe configuration (empty before the first).
+///
+/// # Errors
+/// [`CliError::Input`] for a malformed line (nothing is written for it), or i/o errors.
+pub fn run_resolve(
+    model: &ArmModel,
+    world: &crate::world::World,
+    settings: crate::redundancy::ResolverSettings,
+    default_dt: Real,
+    input: impl BufRead,
+    mut out: impl Write,
+) -> Result<(), CliError> {
+    use crate::redundancy::{Command, Resolver};
+    let mut resolver = Resolver::new(model, settings).map_err(|e| CliError::Input {
+        line: 0,
+        reason: e.to_string(),
+    })?;
+    writeln!(out, "{RESOLVE_HEADER}")?;
+    let mut buf = String::with_capacity(512);
+    for_each_row(input, |row, line, text| {
+        let (pose, dt) =
+            parse_pose_row(text, default_dt).map_err(|reason| CliError::Input { line, reason })?;
+        let sol = resolver
+            .step(
+                world,
+                &Command {
+                    base_from_flange: pose,
+                    dt,
+                    preferred_alpha: None,
+                },
+            )
+            .map_err(|e| CliError::Input {
+                line,
+                reason: e.to_string(),
+            })?;
+        buf.clear();
+        push_resolved(
+            &mut buf,
+            model,
+            row,
+            sol.outcome,
+            sol.branch,
+            sol.alpha,
+            sol.q.as_ref(),
+            sol.diagnostics.min_clearance.map(|c| c.value),
+        );
+        out.write_all(buf.as_bytes())?;
+        Ok(())
+    })?;
+    out.flush()?;
+    Ok(())
+}
+
+/// `elbowroom path`: every pose row in, then one plan over the whole path out.
+///
+/// # Errors
+/// [`CliError::Input`] for a malformed line (then nothing is written), or i/o errors.
+pub fn run_path(
+    model: &ArmModel,
+    world: &crate::world::World,
+    settings: &crate::redundancy::ResolverSettings,
+    path: &crate::redundancy::PathSettings,
+    default_dt: Real,
+    input: impl BufRead,
+    mut out: impl Write,
+) -> Result<(), CliError> {
+    let mut commands = Vec::new();
+    for_each_row(input, |_, line, text| {
+        commands.push(
+            parse_pose_row(text, default_dt).map_err(|reason| CliError::Input { line, reason })?,
+        );
+        Ok(())
+    })?;
+    let plan = crate::redundancy::plan_path(model, world, &commands, settings, path, None)
+        .map_err(|e| CliError::Input {
+            line: 0,
+            reason: e.to_string(),
+        })?;
+    writeln!(out, "{RESOLVE_HEADER}")?;
+    let mut buf = String::with_capacity(512);
+    for (row, w) in plan.waypoints.iter().enumerate() {
+        buf.clear();
+        push_resolved(
+            &mut buf,
+            model,
+            row,
+            w.outcome,
+            w.q.and(plan.branch),
+            w.alpha,
+            w.q.as_ref(),
+            w.min_clearance.map(|c| c.value),
+        );
+        out.write_all(buf.as_bytes())?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
 /// Whether the first line is a header rather than data: it does not start with a number.
 fn is_header(text: &str) -> bool {
     let first = text.split(',').next().unwrap_or("").trim();

@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod cli;
+pub mod demo;
 pub mod kinematics;
 pub mod math;
 pub mod qp;

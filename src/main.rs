@@ -7,7 +7,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use elbowroom::cli;
 use elbowroom::kinematics::Branch;
+use elbowroom::demo::run_paper_demo;
+use elbowroom::redundancy::{PathSettings, ResolverSettings};
 use elbowroom::robot::Catalogue;
+use elbowroom::world::{World, load_world};
 
 #[derive(Parser)]
 #[command(
@@ -51,6 +54,67 @@ enum Command {
         #[arg(long, value_parser = clap::value_parser!(u8).range(0..8))]
         branch: Option<u8>,
     },
+    /// Online resolution, row by row with state: CSV rows T11..T44[,dt] → row,outcome,branch,
+    /// alpha,q1..q7,min_clearance.
+    Resolve {
+        #[command(flatten)]
+        robot: RobotArgs,
+        #[command(flatten)]
+        resolve: ResolveArgs,
+    },
+    /// One plan over the whole path (same input and output as `resolve`).
+    Path {
+        #[command(flatten)]
+        robot: RobotArgs,
+        #[command(flatten)]
+        resolve: ResolveArgs,
+        /// Elbow-angle samples per waypoint for the corridor search.
+        #[arg(long, default_value_t = 360)]
+        samples: usize,
+    },
+    /// Reproduce an experiment: `paper` runs the paper's §IV simulation.
+    Demo {
+        /// Which demo (only `paper`).
+        #[arg(value_parser = ["paper"])]
+        name: String,
+        /// Directory for the CSV and SVG files.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+struct ResolveArgs {
+    /// World file (TOML, or JSON by extension): planes and obstacles, world frame, metres.
+    #[arg(long)]
+    world: Option<PathBuf>,
+    /// Time step for rows without a dt column, seconds.
+    #[arg(long, default_value_t = 0.01)]
+    dt: f64,
+    /// Distance kept from planes (on top of link radii) and obstacles, metres.
+    #[arg(long, default_value_t = 0.02)]
+    safety: f64,
+    /// Largest elbow-angle rate, rad/s.
+    #[arg(long, default_value_t = 2.0)]
+    alpha_rate: f64,
+}
+
+impl ResolveArgs {
+    fn settings(&self) -> ResolverSettings {
+        ResolverSettings {
+            safety_distance: self.safety,
+            alpha_rate: self.alpha_rate,
+            ..ResolverSettings::default()
+        }
+    }
+
+    fn world(&self, model: &elbowroom::robot::ArmModel) -> Result<World, String> {
+        match &self.world {
+            Some(p) => load_world(p, &model.world_from_base().translation.vector)
+                .map_err(|e| e.to_string()),
+            None => Ok(World::new()),
+        }
+    }
 }
 
 fn catalogue(config: Option<&PathBuf>) -> Result<Catalogue, String> {
@@ -78,6 +142,42 @@ fn run(args: Args) -> Result<(), String> {
             let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
             let branch = branch.map(|b| Branch::new(b).expect("clap checks 0..8"));
             cli::run_ik(model, branch, stdin, stdout).map_err(|e| e.to_string())
+        }
+        Command::Resolve { robot, resolve } => {
+            let cat = catalogue(robot.config.as_ref())?;
+            let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
+            let world = resolve.world(model)?;
+            resolve.settings().validate().map_err(|e| e.to_string())?;
+            cli::run_resolve(model, &world, resolve.settings(), resolve.dt, stdin, stdout)
+                .map_err(|e| e.to_string())
+        }
+        Command::Path {
+            robot,
+            resolve,
+            samples,
+        } => {
+            let cat = catalogue(robot.config.as_ref())?;
+            let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
+            let world = resolve.world(model)?;
+            let path = PathSettings {
+                samples,
+                ..PathSettings::default()
+            };
+            cli::run_path(model, &world, &resolve.settings(), &path, resolve.dt, stdin, stdout)
+                .map_err(|e| e.to_string())
+        }
+        Command::Demo { name: _, out } => {
+            for (amplitude, stem) in [(1.0, "paper"), (100.0, "paper_100mm")] {
+                let report = run_paper_demo(amplitude, 0.5)?;
+                report.write(&out, stem)?;
+                println!("{}", report.summary());
+                println!(
+                    "  wrote {} and {}",
+                    out.join(format!("{stem}.csv")).display(),
+                    out.join(format!("{stem}.svg")).display()
+                );
+            }
+            Ok(())
         }
     }
 }

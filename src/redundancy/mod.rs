@@ -3,10 +3,14 @@
 //! - [`arcs`]: [`ArcSet`], closed sets of arcs on the circle of elbow angles.
 //! - [`planes`]: safe-side half-spaces and the elbow arcs that keep the links on their safe side.
 //! - [`joint_limits`]: the exact elbow arcs inside the joint limits, per IK branch.
+//! - [`path`]: whole-path planning: a DP corridor, one sparse QP, per-waypoint outcomes.
+//! - [`resolver`]: the online resolver: arc choice, the QP, the independent check.
 
 pub mod arcs;
 pub mod joint_limits;
+pub mod path;
 pub mod planes;
+pub mod resolver;
 
 pub use arcs::{ArcSet, Arcs, CONTAINS_TOL};
 pub use joint_limits::{
@@ -14,3 +18,8 @@ pub use joint_limits::{
     joint_limit_detail,
 };
 pub use planes::{FixedPoint, Plane, PlaneArcs, PlaneError, Violation, plane_arc, plane_safe_arcs};
+pub use resolver::{
+    Command, Diagnostics, MinClearance, Outcome, ResolveError, Resolver, ResolverSettings,
+    SessionState, Solution,
+};
+pub use path::{PathPlan, PathSettings, Waypoint, plan_path};

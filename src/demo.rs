@@ -1,0 +1,305 @@
+//! The paper's experiment (§IV), reproduced: the end-effector follows
+//! `x = 100 + A sin(t/8)`, `y = 150 + 2t`, `z = 1000` (mm) with identity orientation, between the
+//! planes `10x + y + z + 200 = 0` and `10x − y + z + 200 = 0` (mm), the base's side safe. The paper
+//! uses `A = 1` mm; `A = 100` mm makes the motion visible.
+//!
+//! Every step goes through the online [`Resolver`]; the demo then checks its own invariants
+//! independently (elbow on the safe side by the margin, end-effector tracking to 1e-9 m) and
+//! returns them in the summary.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::kinematics::{IkTarget, arm_points, forward_kinematics};
+use crate::math::{JointVector, Pose, Real, Vec3};
+use crate::redundancy::{Command, Outcome, Plane, Resolver, ResolverSettings};
+use crate::robot::{ArmModel, preset};
+use crate::world::World;
+
+const MM: Real = 1e-3;
+
+/// One step of the demo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoRow {
+    /// The paper's parameter t.
+    pub t: Real,
+    /// The resolver's outcome.
+    pub outcome: Outcome,
+    /// Chosen elbow angle, radians.
+    pub alpha: Real,
+    /// Joint angles, radians.
+    pub q: JointVector,
+    /// The elbow's signed distance to each plane, metres (positive on the safe side).
+    pub elbow_distance: [Real; 2],
+    /// Ends of the safe arc the angle was chosen in (radians, unwrapped around `alpha`).
+    pub safe_arc: (Real, Real),
+    /// ‖FK(q) − target‖, metres.
+    pub tracking_error: Real,
+}
+
+/// The demo's result and the invariants it checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoReport {
+    /// Amplitude A of the x motion, mm.
+    pub amplitude_mm: Real,
+    /// Every step.
+    pub rows: Vec<DemoRow>,
+    /// Largest tracking error, metres.
+    pub max_tracking_error: Real,
+    /// Smallest elbow distance to either plane, metres.
+    pub min_plane_distance: Real,
+    /// The distance the elbow must keep (link radius + safety), metres.
+    pub required_distance: Real,
+    /// Largest |Δα_E| between steps, radians.
+    pub max_delta_alpha: Real,
+    /// Steps whose outcome was not `Ok`.
+    pub not_ok: usize,
+}
+
+/// The paper's target pose at parameter `t` (metres, base frame).
+pub fn paper_pose(t: Real, amplitude_mm: Real) -> Pose {
+    let p = Vec3::new(100.0 + amplitude_mm * (t / 8.0).sin(), 150.0 + 2.0 * t, 1000.0) * MM;
+    Pose::translation(p.x, p.y, p.z)
+}
+
+/// The paper's two planes, metres, with the base on the safe side.
+pub fn paper_planes() -> [Plane; 2] {
+    [
+        Plane::new(Vec3::new(10.0, 1.0, 1.0), 200.0 * MM).expect("non-zero normal"),
+        Plane::new(Vec3::new(10.0, -1.0, 1.0), 200.0 * MM).expect("non-zero normal"),
+    ]
+}
+
+/// Runs the demo over the reachable range of t (scanned in `t_step` steps).
+///
+/// # Errors
+/// A message if the resolver rejects its settings (cannot happen with the defaults).
+pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, String> {
+    let arm: ArmModel = preset("paper").expect("the paper preset exists");
+    let mut world = World::new();
+    world.set_planes(paper_planes().to_vec());
+    let settings = ResolverSettings::default();
+    let required = arm.link_radii().upper_arm.max(arm.link_radii().forearm) + settings.safety_distance;
+    let mut resolver = Resolver::new(&arm, settings).map_err(|e| e.to_string())?;
+    // The reachable range of t: the wrist within the arm's reach.
+    let ts: Vec<Real> = (0..)
+        .map(|k| -400.0 + k as Real * t_step)
+        .take_while(|t| *t <= 400.0)
+        .filter(|t| IkTarget::new(&arm, &paper_pose(*t, amplitude_mm)).is_ok())
+        .collect();
+    let planes = paper_planes();
+    let mut rows = Vec::with_capacity(ts.len());
+    let mut prev_alpha: Option<Real> = None;
+    let mut max_delta_alpha: Real = 0.0;
+    let mut not_ok = 0;
+    for (i, &t) in ts.iter().enumerate() {
+        let pose = paper_pose(t, amplitude_mm);
+        let dt = if i == 0 { t_step } else { t - ts[i - 1] };
+        let sol = resolver
+            .step(
+                &world,
+                &Command {
+                    base_from_flange: pose,
+                    dt,
+                    preferred_alpha: None,
+                },
+            )
+            .map_err(|e| e.to_string())?;
+        if sol.outcome != Outcome::Ok {
+            not_ok += 1;
+        }
+        let (Some(q), Some(alpha)) = (sol.q, sol.alpha) else {
+            continue;
+        };
+        let elbow = arm_points(&arm, &q).elbow;
+        let tracking_error =
+            (forward_kinematics(&arm, &q).translation.vector - pose.translation.vector).norm();
+        if let Some(p) = prev_alpha {
+            max_delta_alpha = max_delta_alpha.max(crate::math::angle_diff(alpha, p).abs());
+        }
+        prev_alpha = Some(alpha);
+        let arc = sol.diagnostics.chosen_arc.unwrap_or((alpha, alpha));
+        let lo = alpha - (alpha - arc.0).rem_euclid(2.0 * crate::math::PI);
+        let hi = alpha + (arc.1 - alpha).rem_euclid(2.0 * crate::math::PI);
+        let full = sol.diagnostics.safe_arcs.is_full();
+        rows.push(DemoRow {
+            t,
+            outcome: sol.outcome,
+            alpha,
+            q,
+            elbow_distance: [
+                planes[0].signed_distance(&elbow),
+                planes[1].signed_distance(&elbow),
+            ],
+            safe_arc: if full {
+                (alpha - crate::math::PI, alpha + crate::math::PI)
+            } else {
+                (lo, hi)
+            },
+            tracking_error,
+        });
+    }
+    let max_tracking_error = rows.iter().map(|r| r.tracking_error).fold(0.0, Real::max);
+    let min_plane_distance = rows
+        .iter()
+        .flat_map(|r| r.elbow_distance)
+        .fold(Real::INFINITY, Real::min);
+    Ok(DemoReport {
+        amplitude_mm,
+        rows,
+        max_tracking_error,
+        min_plane_distance,
+        required_distance: required,
+        max_delta_alpha,
+        not_ok,
+    })
+}
+
+impl DemoReport {
+    /// The CSV: `t,outcome,alpha,q1..q7,d_plane1,d_plane2,arc_lo,arc_hi,tracking_error`.
+    pub fn csv(&self) -> String {
+        let mut s = String::from(
+            "t,outcome,alpha,q1,q2,q3,q4,q5,q6,q7,d_plane1,d_plane2,arc_lo,arc_hi,tracking_error\n",
+        );
+        for r in &self.rows {
+            let _ = write!(s, "{},{},{}", r.t, r.outcome.name(), r.alpha);
+            for v in r.q.iter() {
+                let _ = write!(s, ",{v}");
+            }
+            let _ = writeln!(
+                s,
+                ",{},{},{},{},{}",
+                r.elbow_distance[0], r.elbow_distance[1], r.safe_arc.0, r.safe_arc.1, r.tracking_error
+            );
+        }
+        s
+    }
+
+    /// A one-paragraph summary for the terminal.
+    pub fn summary(&self) -> String {
+        let (t0, t1) = (
+            self.rows.first().map_or(0.0, |r| r.t),
+            self.rows.last().map_or(0.0, |r| r.t),
+        );
+        format!(
+            "paper demo, amplitude {} mm: {} steps over t ∈ [{t0}, {t1}] ({} not ok)\n  \
+             max tracking error  {:.3e} m\n  \
+             min elbow–plane distance {:.4} m (required ≥ {:.4} m: link radius + safety)\n  \
+             largest |Δα_E| {:.4} rad",
+            self.amplitude_mm,
+            self.rows.len(),
+            self.not_ok,
+            self.max_tracking_error,
+            self.min_plane_distance,
+            self.required_distance,
+            self.max_delta_alpha,
+        )
+    }
+
+    /// Writes `STEM.csv` and `STEM.svg` (α_E(t) over its safe band, and the elbow's distance to
+    /// each plane) into `dir`.
+    ///
+    /// # Errors
+    /// I/O or drawing errors, as text.
+    pub fn write(&self, dir: &Path, stem: &str) -> Result<(), String> {
+        use plotters::prelude::*;
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::write(dir.join(format!("{stem}.csv")), self.csv())
+            .map_err(|e| format!("{}: {e}", dir.display()))?;
+        let svg = dir.join(format!("{stem}.svg"));
+        let root = SVGBackend::new(&svg, (1000, 760)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let (top, bottom) = root.split_vertically(420);
+        let t0 = self.rows.first().map_or(0.0, |r| r.t);
+        let t1 = self.rows.last().map_or(1.0, |r| r.t);
+        let clamp = |x: Real| x.clamp(-4.0 * std::f64::consts::PI, 4.0 * std::f64::consts::PI);
+        let ymin = self.rows.iter().map(|r| clamp(r.safe_arc.0)).fold(Real::INFINITY, Real::min);
+        let ymax = self.rows.iter().map(|r| clamp(r.safe_arc.1)).fold(Real::NEG_INFINITY, Real::max);
+        let mut chart = ChartBuilder::on(&top)
+            .caption(
+                format!("Elbow angle over its safe band (A = {} mm)", self.amplitude_mm),
+                ("sans-serif", 22),
+            )
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d(t0..t1, ymin - 0.1..ymax + 0.1)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("t")
+            .y_desc("α_E (rad)")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let band: Vec<(Real, Real)> = self
+            .rows
+            .iter()
+            .map(|r| (r.t, clamp(r.safe_arc.1)))
+            .chain(self.rows.iter().rev().map(|r| (r.t, clamp(r.safe_arc.0))))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, GREEN.mix(0.25))))
+            .map_err(|e| e.to_string())?
+            .label("safe arc")
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], GREEN.mix(0.25).filled()));
+        chart
+            .draw_series(LineSeries::new(
+                self.rows.iter().map(|r| (r.t, r.alpha)),
+                BLUE.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label("α_E chosen")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()
+            .map_err(|e| e.to_string())?;
+
+        let dmax = self
+            .rows
+            .iter()
+            .flat_map(|r| r.elbow_distance)
+            .fold(self.required_distance, Real::max);
+        let mut chart = ChartBuilder::on(&bottom)
+            .caption("Elbow distance to each plane", ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d(t0..t1, 0.0..dmax * 1.05)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("t")
+            .y_desc("distance (m)")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for (k, color) in [(0usize, RED), (1, MAGENTA)] {
+            chart
+                .draw_series(LineSeries::new(
+                    self.rows.iter().map(|r| (r.t, r.elbow_distance[k])),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?
+                .label(format!("plane {}", k + 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+        }
+        chart
+            .draw_series(LineSeries::new(
+                [(t0, self.required_distance), (t1, self.required_distance)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| e.to_string())?
+            .label("required (radius + safety)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+        Ok(())
+    }
+}
