@@ -13,13 +13,17 @@
 //! - capsule (core σ', radius ρ): `dist(σ, σ') − ρ − r`, segment–segment closest points;
 //! - half-space (unit outward normal n, solid `n·x ≤ d`): `min(n·a − d, n·b − d) − r`; the
 //!   signed distance to a plane is affine along the segment, so its minimum is at an end;
-//! - cuboid, cylinder, convex hull, triangle mesh: parry3d-f64 `contact` (GJK, EPA when
-//!   penetrating) with the obstacle as the *first* shape (STACK.md P7), and a prediction
-//!   distance equal to the influence distance.
+//! - cuboid, cylinder with the core outside: `min_t ‖p(t) − π(p(t))‖ − r`, π the exact
+//!   closed-form nearest point of the solid; the distance to a convex set is convex along a
+//!   line, so a golden-section search on `t ∈ [0, 1]` finds the minimum;
+//! - convex hull, triangle mesh, and a cuboid or cylinder with the core touching or inside:
+//!   parry3d-f64 `contact` (GJK, EPA when penetrating) between the obstacle — *first*, as
+//!   STACK.md P7 requires — and the link's core segment, with the influence distance (plus r)
+//!   as the prediction distance.
 //!
 //! **Influence.** A pair is reported iff its clearance is ≤ the influence distance. Pairs whose
-//! world AABBs (link AABB inflated by nothing; the AABB distance is a lower bound on the true
-//! distance) are farther apart than the influence are skipped without a narrow-phase query and
+//! world AABBs (the AABB distance is a lower bound on the true distance) are farther apart
+//! than the influence are skipped without a narrow-phase query and
 //! counted as *beyond influence*, as are pairs whose exact clearance exceeds it. Skipping
 //! therefore never changes the value of a reported pair nor the minimum over reported pairs.
 //!
@@ -526,10 +530,8 @@ fn pair_clearance(
             shape,
             pose,
         } => {
-            // f(t) = distance from the core point p(t) to the solid cylinder is convex in t
-            // (distance to a convex set along a line), so a golden-section search finds its
-            // minimum; each evaluation is the exact closed-form point–cylinder distance. This
-            // beats GJK, which converges slowly on the curved side and stops ~1e-7 m short.
+            // Exact closed-form nearest point of the solid cylinder (a disc × an interval,
+            // so the projection is the product of the projections).
             let nearest = |p: &Vec3| {
                 let v = p - center;
                 let h = v.dot(axis);
@@ -542,24 +544,26 @@ fn pair_clearance(
                 };
                 center + axis * h.clamp(-half_height, *half_height) + radial_part
             };
-            let f = |t: Real| {
-                let p = link.point_at(t);
-                (p - nearest(&p)).norm()
-            };
-            let t = golden_section_min(f, 0.0, 1.0);
-            let p = link.point_at(t);
-            let q = nearest(&p);
-            let d = (p - q).norm();
-            if d > CONVEX_SEARCH_MIN_DISTANCE {
-                Some(Hit {
-                    value: d - link.radius,
-                    normal: (p - q) / d,
-                    t,
-                })
-            } else {
+            convex_search(link, nearest).or_else(|| {
                 // The core touches or enters the cylinder: penetration depth from EPA.
                 general_clearance(shape, pose, obstacle_box, link, link_box, influence)
-            }
+            })
+        }
+        Prepared::Cuboid {
+            center,
+            rotation,
+            half_extents,
+            shape,
+            pose,
+        } => {
+            // Exact nearest point of the box: clamp in the box frame.
+            let nearest = |p: &Vec3| {
+                let local = rotation.tr_mul(&(p - center));
+                let clamped = local.zip_map(half_extents, |x, h| x.clamp(-h, h));
+                center + rotation * clamped
+            };
+            convex_search(link, nearest)
+                .or_else(|| general_clearance(shape, pose, obstacle_box, link, link_box, influence))
         }
         Prepared::General { shape, pose } => {
             general_clearance(shape, pose, obstacle_box, link, link_box, influence)
@@ -567,15 +571,42 @@ fn pair_clearance(
     }
 }
 
-/// Core distance (m) below which the convex search of [`pair_clearance`] hands over to EPA:
-/// the minimiser is only found to ~1e-8 in t, so closer than this the sign could be wrong.
+/// Core distance (m) below which [`convex_search`] hands over to EPA: the minimiser is
+/// only found to ~[`GOLDEN_WIDTH`] in t, so closer than this the sign could be wrong.
 const CONVEX_SEARCH_MIN_DISTANCE: Real = 1e-9;
 
-/// Iterations of [`golden_section_min`]: 0.618⁸⁰ ≈ 2e-17, below rounding of t in [0, 1].
-const GOLDEN_ITERATIONS: usize = 80;
+/// Width of the bracket on t at which [`golden_section_min`] stops. The distance to a convex
+/// set is C¹ outside it, so the value error at the minimum is ~f''·width², far below 1e-12 m.
+const GOLDEN_WIDTH: Real = 1e-9;
+
+/// Upper bound on golden-section iterations (0.618⁶⁰ ≈ 3e-13 < [`GOLDEN_WIDTH`]).
+const GOLDEN_ITERATIONS: usize = 60;
+
+/// The clearance of a link to a convex obstacle given the obstacle's exact nearest-point map,
+/// or `None` when the core touches or enters the obstacle (no depth from a distance).
+///
+/// `f(t) = ‖p(t) − nearest(p(t))‖` is convex in t (the distance to a convex set along a
+/// line), so a golden-section search finds its minimum. This is exact to rounding, where GJK
+/// on a curved side stops ~1e-7 m short, and cheaper than GJK on a box.
+fn convex_search(link: &LinkCapsule, nearest: impl Fn(&Vec3) -> Vec3) -> Option<Hit> {
+    let f = |t: Real| {
+        let p = link.point_at(t);
+        (p - nearest(&p)).norm()
+    };
+    let t = golden_section_min(f, 0.0, 1.0);
+    let p = link.point_at(t);
+    let q = nearest(&p);
+    let d = (p - q).norm();
+    (d > CONVEX_SEARCH_MIN_DISTANCE).then(|| Hit {
+        value: d - link.radius,
+        normal: (p - q) / d,
+        t,
+    })
+}
 
 /// The minimiser in `[lo, hi]` of a convex (hence unimodal) function, by golden-section
-/// search, comparing the end points too so a minimum at an end is exact.
+/// search to a bracket of [`GOLDEN_WIDTH`], comparing the end points too so a minimum at an
+/// end is exact.
 fn golden_section_min(f: impl Fn(Real) -> Real, lo: Real, hi: Real) -> Real {
     let g = (5.0_f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = (lo, hi);
@@ -583,6 +614,9 @@ fn golden_section_min(f: impl Fn(Real) -> Real, lo: Real, hi: Real) -> Real {
     let mut x2 = a + g * (b - a);
     let (mut f1, mut f2) = (f(x1), f(x2));
     for _ in 0..GOLDEN_ITERATIONS {
+        if b - a <= GOLDEN_WIDTH {
+            break;
+        }
         if f1 <= f2 {
             b = x2;
             x2 = x1;
@@ -967,6 +1001,9 @@ mod tests {
             })
             .collect();
         let shapes = [
+            ObstacleShape::Cuboid {
+                half_extents: Vec3::new(0.1, 0.2, 0.15),
+            },
             ObstacleShape::Cylinder {
                 half_height: 0.2,
                 radius: 0.1,
@@ -986,9 +1023,9 @@ mod tests {
         for shape in shapes {
             let scene = one(shape.clone(), pose_from_xyz_rpy([0.0; 3], [0.3, 0.2, 0.1]));
             let (ps, pose) = match &scene.entries()[0].prepared {
-                Prepared::General { shape, pose } | Prepared::Cylinder { shape, pose, .. } => {
-                    (shape, pose)
-                }
+                Prepared::General { shape, pose }
+                | Prepared::Cylinder { shape, pose, .. }
+                | Prepared::Cuboid { shape, pose, .. } => (shape, pose),
                 other => panic!("unexpected {other:?}"),
             };
             let curved = matches!(shape, ObstacleShape::Cylinder { .. });
@@ -1043,7 +1080,7 @@ mod tests {
                 }
             }
         }
-        assert!(apart > 150, "{apart}");
+        assert!(apart > 200, "{apart}");
     }
 
     #[test]

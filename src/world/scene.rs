@@ -12,7 +12,7 @@
 use parry3d_f64::math::{Pose as PPose, Rotation as PRotation, Vector as PVector};
 use parry3d_f64::shape::SharedShape;
 
-use crate::math::{Pose, Real, Vec3};
+use crate::math::{Mat3, Pose, Real, Vec3};
 
 /// Relative size, against the hull's extent, below which the points of a convex hull are
 /// taken to lie on a line or plane (a degenerate hull with no volume).
@@ -227,6 +227,15 @@ pub(crate) enum Prepared {
     Ball { center: Vec3, radius: Real },
     /// A capsule: world core segment `a`–`b` and radius.
     Capsule { a: Vec3, b: Vec3, radius: Real },
+    /// A box: world centre, `world_from_box` rotation, half extents, plus parry's shape for
+    /// the penetrating case.
+    Cuboid {
+        center: Vec3,
+        rotation: Mat3,
+        half_extents: Vec3,
+        shape: SharedShape,
+        pose: PPose,
+    },
     /// A solid cylinder: world centre, unit world axis, half height, radius, plus parry's
     /// shape for the penetrating case.
     Cylinder {
@@ -458,11 +467,24 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
             for k in 0..3 {
                 positive("half_extents", half_extents[k])?;
             }
-            general(SharedShape::cuboid(
+            let (general, aabb) = general(SharedShape::cuboid(
                 half_extents.x,
                 half_extents.y,
                 half_extents.z,
-            ))
+            ));
+            let Prepared::General { shape, pose: ppose } = general else {
+                unreachable!("general() builds Prepared::General")
+            };
+            (
+                Prepared::Cuboid {
+                    center: pose.translation.vector,
+                    rotation: pose.rotation.to_rotation_matrix().into_inner(),
+                    half_extents: *half_extents,
+                    shape,
+                    pose: ppose,
+                },
+                aabb,
+            )
         }
         ObstacleShape::Ball { radius } => {
             positive("radius", *radius)?;
