@@ -344,7 +344,6 @@ pub fn clearance_and_slope_into<E: Extend<PairSlope>>(
     let e = circle.point(alpha);
     let links = LinkCapsules::from_points(model, &circle.shoulder, &e, &circle.wrist, tool_base);
     let de = elbow_velocity_world(model, circle, alpha);
-    let mut min = None;
     let with_slope = |p: PairClearance| PairSlope {
         clearance: p,
         slope: pair_slope(&p, &de),
@@ -354,10 +353,7 @@ pub fn clearance_and_slope_into<E: Extend<PairSlope>>(
         with_slope: &with_slope,
     };
     let summary = clearance_into(scene, &links, influence, &mut sink);
-    if let Some(m) = summary.min {
-        min = Some(with_slope(m));
-    }
-    (min, summary.beyond_influence)
+    (summary.min.map(with_slope), summary.beyond_influence)
 }
 
 /// Adapts an `Extend<PairSlope>` to `Extend<PairClearance>` by attaching slopes.
@@ -530,21 +526,24 @@ fn pair_clearance(
             shape,
             pose,
         } => {
-            // Exact closed-form nearest point of the solid cylinder (a disc × an interval,
-            // so the projection is the product of the projections).
-            let nearest = |p: &Vec3| {
-                let v = p - center;
-                let h = v.dot(axis);
-                let radial = v - axis * h;
+            // Exact closed-form residual p − π(p) of the solid cylinder (a disc × an
+            // interval, so the projection is the product of the projections), with the
+            // axial and radial parts of p(t) affine in t and precomputed.
+            let (va, vd) = (link.a - center, link.b - link.a);
+            let (ha, hd) = (va.dot(axis), vd.dot(axis));
+            let (ra, rd) = (va - axis * ha, vd - axis * hd);
+            let residual = |t: Real| {
+                let h = ha + t * hd;
+                let radial = ra + rd * t;
                 let rho = radial.norm();
-                let radial_part = if rho > *radius {
-                    radial * (*radius / rho)
+                let outward = if rho > *radius {
+                    radial * (1.0 - radius / rho)
                 } else {
-                    radial
+                    Vec3::zeros()
                 };
-                center + axis * h.clamp(-half_height, *half_height) + radial_part
+                axis * (h - h.clamp(-half_height, *half_height)) + outward
             };
-            convex_search(link, nearest).or_else(|| {
+            convex_search(link, residual, |v| v).or_else(|| {
                 // The core touches or enters the cylinder: penetration depth from EPA.
                 general_clearance(shape, pose, obstacle_box, link, link_box, influence)
             })
@@ -556,13 +555,14 @@ fn pair_clearance(
             shape,
             pose,
         } => {
-            // Exact nearest point of the box: clamp in the box frame.
-            let nearest = |p: &Vec3| {
-                let local = rotation.tr_mul(&(p - center));
-                let clamped = local.zip_map(half_extents, |x, h| x.clamp(-h, h));
-                center + rotation * clamped
+            // Exact residual of the box: clamp in the box frame, where p(t) is affine in t.
+            let la = rotation.tr_mul(&(link.a - center));
+            let ld = rotation.tr_mul(&(link.b - link.a));
+            let residual = |t: Real| {
+                let l = la + ld * t;
+                l.zip_map(half_extents, |x, h| x - x.clamp(-h, h))
             };
-            convex_search(link, nearest)
+            convex_search(link, residual, |v| rotation * v)
                 .or_else(|| general_clearance(shape, pose, obstacle_box, link, link_box, influence))
         }
         Prepared::General { shape, pose } => {
@@ -582,24 +582,25 @@ const GOLDEN_WIDTH: Real = 1e-9;
 /// Upper bound on golden-section iterations (0.618⁶⁰ ≈ 3e-13 < [`GOLDEN_WIDTH`]).
 const GOLDEN_ITERATIONS: usize = 60;
 
-/// The clearance of a link to a convex obstacle given the obstacle's exact nearest-point map,
-/// or `None` when the core touches or enters the obstacle (no depth from a distance).
+/// The clearance of a link to a convex obstacle given the exact residual `p(t) − π(p(t))`
+/// (π the nearest point of the obstacle) in some orthonormal frame, and the rotation of that
+/// frame into the world; `None` when the core touches or enters the obstacle (a distance
+/// gives no depth).
 ///
-/// `f(t) = ‖p(t) − nearest(p(t))‖` is convex in t (the distance to a convex set along a
-/// line), so a golden-section search finds its minimum. This is exact to rounding, where GJK
-/// on a curved side stops ~1e-7 m short, and cheaper than GJK on a box.
-fn convex_search(link: &LinkCapsule, nearest: impl Fn(&Vec3) -> Vec3) -> Option<Hit> {
-    let f = |t: Real| {
-        let p = link.point_at(t);
-        (p - nearest(&p)).norm()
-    };
-    let t = golden_section_min(f, 0.0, 1.0);
-    let p = link.point_at(t);
-    let q = nearest(&p);
-    let d = (p - q).norm();
+/// `f(t) = ‖residual(t)‖` is convex in t (the distance to a convex set along a line), so a
+/// golden-section search finds its minimum. This is exact to rounding, where GJK on a curved
+/// side stops ~1e-7 m short.
+fn convex_search(
+    link: &LinkCapsule,
+    residual: impl Fn(Real) -> Vec3,
+    to_world: impl Fn(Vec3) -> Vec3,
+) -> Option<Hit> {
+    let t = golden_section_min(|t| residual(t).norm_squared(), 0.0, 1.0);
+    let r = residual(t);
+    let d = r.norm();
     (d > CONVEX_SEARCH_MIN_DISTANCE).then(|| Hit {
         value: d - link.radius,
-        normal: (p - q) / d,
+        normal: to_world(r / d),
         t,
     })
 }
