@@ -18,8 +18,8 @@ use crate::math::{Mat3, Pose, Real, Vec3};
 /// taken to lie on a line or plane (a degenerate hull with no volume).
 pub const HULL_DEGENERACY_TOL: Real = 1e-9;
 
-/// How far a half-space normal's length may be from 1 before it is renormalised silently;
-/// shorter than [`MIN_NORMAL_LENGTH`] is rejected.
+/// A half-space normal shorter than this (dimensionless) is rejected as zero; any longer
+/// one is normalised on insertion.
 pub const MIN_NORMAL_LENGTH: Real = 1e-9;
 
 /// The geometry of an obstacle in its own frame (`shape` frame), metres.
