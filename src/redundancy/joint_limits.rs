@@ -37,7 +37,7 @@
 //! the hinge's `H = a sin α + b cos α + c` reaches ±1, i.e. at its extremes `c ± √(a² + b²)`.
 //! There the pivot joints jump, so a band of [`JointLimitSettings::singular_band`] radians
 //! around each such angle (where `|sin q_hinge|` gets below
-//! [`SINGULAR_TOL`](crate::kinematics::SINGULAR_TOL)) is excluded.
+//! [`SINGULAR_TOL`]) is excluded.
 
 use smallvec::SmallVec;
 
@@ -622,7 +622,7 @@ mod tests {
                 let Some((a_max, q_max)) = joint_max(&base, &t, b, j) else {
                     continue;
                 };
-                if q_max > 2.8 || q_max < -2.8 {
+                if !(-2.8..=2.8).contains(&q_max) {
                     continue;
                 }
                 // Allowed: q_j ≥ q_max − δ, a narrow arc around the maximiser; δ sets its
@@ -640,7 +640,7 @@ mod tests {
                     let width = arc.1 - arc.0;
                     // Not a point: a real arc, narrow as built (δ = 1e-11 can give < 1e-6).
                     assert!(width > 1e-8 && width < 1e-2, "{what}");
-                    if width < 1e-4 && width >= 1e-6 {
+                    if (1e-6..1e-4).contains(&width) {
                         narrow += 1;
                     }
                     for e in [arc.0, arc.1] {
