@@ -24,8 +24,9 @@ use crate::math::{PI, Real, angle_diff, wrap_angle};
 /// was computed to lie on a boundary).
 pub const CONTAINS_TOL: Real = 1e-12;
 
-/// Inline capacity: intervals held without allocation (a cut wrap arc counts as two).
-const INLINE: usize = 8;
+/// Inline capacity: intervals held without allocation (a cut wrap arc counts as two). Union
+/// concatenates before merging, so this covers the union of two sets of up to 8 intervals.
+const INLINE: usize = 16;
 
 type Intervals = SmallVec<[(Real, Real); INLINE]>;
 
