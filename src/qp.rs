@@ -198,7 +198,8 @@ pub enum QpError {
 /// Interior-point solver knobs shared by both QPs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverSettings {
-    /// Iteration limit (≥ 1). Tiny elbow QPs take 6–15 iterations; 10 000-waypoint paths 15–30.
+    /// Iteration limit (≥ 1). In the unit tests elbow QPs take 7–15 iterations (median 10) and
+    /// paths of 200 to 10 000 waypoints 11–12.
     pub max_iter: u32,
     /// Absolute duality-gap tolerance (objective units), > 0.
     pub tol_gap_abs: Real,
@@ -558,9 +559,12 @@ fn check_rows(
 pub struct QpSolution {
     /// δ* = α* − α_c (rad), inside the arc, rate and trust interval (clamped to it exactly).
     pub delta: Real,
-    /// The joint-margin epigraph m* (dimensionless): min over the linearised margins and the cap.
+    /// The joint-margin epigraph m* (dimensionless): the smallest linearised margin at δ*, or the
+    /// cap if lower. (Exactly: min(that, w_m / 2ε), which is the same whenever w_m > 2ε·cap; with
+    /// w_m = 0 it is min(that, 0).)
     pub margin: Real,
-    /// The clearance epigraph c* (metres): min over the linearised clearances and the cap.
+    /// The clearance epigraph c* (metres): the smallest linearised clearance at δ*, or the cap if
+    /// lower (with the same caveat as `margin`, for w_c).
     pub clearance: Real,
     /// The true objective at the solution (see the module docs), NaN if there is none.
     pub objective: Real,
@@ -1968,5 +1972,83 @@ mod tests {
         assert!(path_violation(&p, &sol.alpha) <= FEAS_TOL);
         let f = p.objective(&s, &sol.alpha);
         assert!(f <= p.objective(&s, &base) + OBJ_TOL * (1.0 + f.abs()));
+    }
+    #[test]
+    fn workspaces_can_move_between_threads() {
+        // Sessions may be driven from any worker thread of the service.
+        fn assert_send<T: Send>() {}
+        assert_send::<ElbowQp>();
+    }
+
+    // ----- never panics on arbitrary input ---------------------------------------------------
+
+    use proptest::prelude::*;
+
+    /// Mostly ordinary values, with NaN, ±∞, zero and arbitrary (huge, tiny) doubles mixed in.
+    fn any_real() -> impl Strategy<Value = Real> {
+        prop_oneof![
+            6 => -2.0..2.0_f64,
+            1 => Just(Real::NAN),
+            1 => Just(Real::INFINITY),
+            1 => Just(Real::NEG_INFINITY),
+            1 => Just(0.0),
+            2 => any::<f64>(),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn elbow_never_panics_and_the_workspace_survives(
+            scalars in prop::array::uniform11(any_real()),
+            margins in prop::collection::vec((any_real(), any_real()), 0..16),
+            clearances in prop::collection::vec((any_real(), any_real()), 0..66),
+        ) {
+            let s = QpSettings::default();
+            let mut qp = ElbowQp::new(s).unwrap();
+            let row = |&(value, slope): &(Real, Real)| LinearRow { value, slope };
+            let margins: Vec<LinearRow> = margins.iter().map(row).collect();
+            let clearances: Vec<LinearRow> = clearances.iter().map(row).collect();
+            let [delta_lo, delta_hi, rate, delta_0, trust_radius, delta_pref, d_min, mc, cc, _, _] =
+                scalars;
+            let p = ElbowProblem {
+                delta_lo,
+                delta_hi,
+                rate,
+                delta_0,
+                trust_radius,
+                delta_pref,
+                margins: &margins,
+                clearances: &clearances,
+                d_min,
+                margin_cap: mc,
+                clearance_cap: cc,
+            };
+            if let Ok(sol) = qp.solve(&p) {
+                prop_assert_eq!(sol.status.has_solution(), sol.delta.is_finite());
+            }
+            let _ = solve_elbow_qp(&s, &p);
+            let ok = [LinearRow { value: 0.1, slope: 0.0 }];
+            prop_assert_eq!(qp.solve(&base_problem(&ok)).unwrap().status, QpStatus::Solved);
+        }
+
+        #[test]
+        fn path_never_panics(
+            values in prop::collection::vec((any_real(), any_real(), any_real(), any_real()), 0..12),
+            drop_one in any::<bool>(),
+        ) {
+            let reference: Vec<Real> = values.iter().map(|v| v.0).collect();
+            let lo: Vec<Real> = values.iter().map(|v| v.1).collect();
+            let hi: Vec<Real> = values.iter().map(|v| v.2).collect();
+            let mut rate: Vec<Real> = values.iter().skip(1).map(|v| v.3).collect();
+            if drop_one {
+                rate.pop();
+            }
+            let p = PathProblem { reference: &reference, lo: &lo, hi: &hi, rate: &rate };
+            if let Ok(sol) = solve_path_qp(&PathQpSettings::default(), &p) {
+                prop_assert_eq!(sol.status.has_solution(), sol.alpha.len() == p.len());
+            }
+        }
     }
 }
