@@ -7,8 +7,8 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use elbowroom::math::Real;
 use elbowroom::qp::{
-    ElbowProblem, ElbowQp, LinearRow, PathProblem, PathQpSettings, QpSettings, solve_elbow_qp,
-    solve_path_qp,
+    ElbowProblem, ElbowQp, LinearRow, PathProblem, PathQpSettings, QpSettings, SolverSettings,
+    solve_elbow_qp, solve_path_qp,
 };
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -162,6 +162,38 @@ fn bench_elbow(c: &mut Criterion) {
             black_box(solve_elbow_qp(&settings, black_box(&pool[i].view())).unwrap())
         })
     });
+    // Variants, to see where the time goes: a smaller clearance capacity (16 rows instead of
+    // 64), and refinement/equilibration off.
+    let variants = [
+        (
+            "elbow_qp/in_place_update_16_clearance_rows",
+            QpSettings {
+                clearance_rows: 16,
+                ..settings
+            },
+        ),
+        (
+            "elbow_qp/in_place_update_no_refinement",
+            QpSettings {
+                solver: SolverSettings {
+                    iterative_refinement: false,
+                    equilibrate: false,
+                    ..settings.solver
+                },
+                ..settings
+            },
+        ),
+    ];
+    for (name, s) in variants {
+        let mut qp = ElbowQp::new(s).expect("valid settings");
+        let mut i = 0;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                i = (i + 1) % POOL;
+                black_box(qp.solve(black_box(&pool[i].view())).unwrap())
+            })
+        });
+    }
     let mut i = 0;
     c.bench_function("elbow_qp/fresh_workspace", |b| {
         b.iter(|| {

@@ -208,7 +208,10 @@ pub struct SolverSettings {
     /// Primal/dual feasibility tolerance (relative to the data norms), > 0.
     pub tol_feas: Real,
     /// Ruiz equilibration of the data. Keep it on unless the data are known to be well scaled.
+    /// For [`ElbowQp`] it is computed once, at set-up, on unit-scale neutral data.
     pub equilibrate: bool,
+    /// Iterative refinement of each KKT solve: more accurate steps, more work per iteration.
+    pub iterative_refinement: bool,
 }
 
 impl Default for SolverSettings {
@@ -219,6 +222,7 @@ impl Default for SolverSettings {
             tol_gap_rel: 1e-8,
             tol_feas: 1e-8,
             equilibrate: true,
+            iterative_refinement: true,
         }
     }
 }
@@ -254,6 +258,7 @@ impl SolverSettings {
             .tol_gap_rel(self.tol_gap_rel)
             .tol_feas(self.tol_feas)
             .equilibrate_enable(self.equilibrate)
+            .iterative_refinement_enable(self.iterative_refinement)
             .build()
             .map_err(|e| QpError::Solver {
                 reason: e.to_string(),
