@@ -75,7 +75,11 @@ fn parse_pose_row(text: &str, default_dt: Real) -> Result<(crate::math::Pose, Re
             m.copy_from_slice(&v[..16]);
             (m, v[16])
         }
-        _ => return Err(format!("expected 16 numbers (T11..T44) or 17 (T11..T44,dt), found {n}")),
+        _ => {
+            return Err(format!(
+                "expected 16 numbers (T11..T44) or 17 (T11..T44,dt), found {n}"
+            ));
+        }
     };
     if !(dt > 0.0) {
         return Err(format!("dt = {dt} s must be > 0"));

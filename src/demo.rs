@@ -18,6 +18,9 @@ use crate::world::World;
 
 const MM: Real = 1e-3;
 
+/// The safety distance of the demo, metres (see [`run_paper_demo`]).
+pub const DEMO_SAFETY: Real = 0.01;
+
 /// One step of the demo.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DemoRow {
@@ -44,7 +47,7 @@ pub struct DemoReport {
     pub amplitude_mm: Real,
     /// Every step.
     pub rows: Vec<DemoRow>,
-    /// Largest tracking error, metres.
+    /// Largest tracking error over the `Ok` steps, metres.
     pub max_tracking_error: Real,
     /// Smallest elbow distance to either plane, metres.
     pub min_plane_distance: Real,
@@ -58,7 +61,11 @@ pub struct DemoReport {
 
 /// The paper's target pose at parameter `t` (metres, base frame).
 pub fn paper_pose(t: Real, amplitude_mm: Real) -> Pose {
-    let p = Vec3::new(100.0 + amplitude_mm * (t / 8.0).sin(), 150.0 + 2.0 * t, 1000.0) * MM;
+    let p = Vec3::new(
+        100.0 + amplitude_mm * (t / 8.0).sin(),
+        150.0 + 2.0 * t,
+        1000.0,
+    ) * MM;
     Pose::translation(p.x, p.y, p.z)
 }
 
@@ -78,8 +85,14 @@ pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, St
     let arm: ArmModel = preset("paper").expect("the paper preset exists");
     let mut world = World::new();
     world.set_planes(paper_planes().to_vec());
-    let settings = ResolverSettings::default();
-    let required = arm.link_radii().upper_arm.max(arm.link_radii().forearm) + settings.safety_distance;
+    // The paper's planes pass 49.5 mm from the shoulder: with the 30 mm link radius, a 10 mm
+    // safety distance leaves the shoulder (which no elbow angle can move) clear.
+    let settings = ResolverSettings {
+        safety_distance: DEMO_SAFETY,
+        ..ResolverSettings::default()
+    };
+    let required =
+        arm.link_radii().upper_arm.max(arm.link_radii().forearm) + settings.safety_distance;
     let mut resolver = Resolver::new(&arm, settings).map_err(|e| e.to_string())?;
     // The reachable range of t: the wrist within the arm's reach.
     let ts: Vec<Real> = (0..)
@@ -139,7 +152,18 @@ pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, St
             tracking_error,
         });
     }
-    let max_tracking_error = rows.iter().map(|r| r.tracking_error).fold(0.0, Real::max);
+    if rows.is_empty() {
+        return Err(format!(
+            "no step of the paper demo found a safe configuration ({not_ok} steps)"
+        ));
+    }
+    // Steps that are not Ok hold the last safe configuration; they are counted in `not_ok`, and
+    // tracking is judged on the steps that commanded a new configuration.
+    let max_tracking_error = rows
+        .iter()
+        .filter(|r| r.outcome == Outcome::Ok)
+        .map(|r| r.tracking_error)
+        .fold(0.0, Real::max);
     let min_plane_distance = rows
         .iter()
         .flat_map(|r| r.elbow_distance)
@@ -169,7 +193,11 @@ impl DemoReport {
             let _ = writeln!(
                 s,
                 ",{},{},{},{},{}",
-                r.elbow_distance[0], r.elbow_distance[1], r.safe_arc.0, r.safe_arc.1, r.tracking_error
+                r.elbow_distance[0],
+                r.elbow_distance[1],
+                r.safe_arc.0,
+                r.safe_arc.1,
+                r.tracking_error
             );
         }
         s
@@ -213,11 +241,22 @@ impl DemoReport {
         let t0 = self.rows.first().map_or(0.0, |r| r.t);
         let t1 = self.rows.last().map_or(1.0, |r| r.t);
         let clamp = |x: Real| x.clamp(-4.0 * std::f64::consts::PI, 4.0 * std::f64::consts::PI);
-        let ymin = self.rows.iter().map(|r| clamp(r.safe_arc.0)).fold(Real::INFINITY, Real::min);
-        let ymax = self.rows.iter().map(|r| clamp(r.safe_arc.1)).fold(Real::NEG_INFINITY, Real::max);
+        let ymin = self
+            .rows
+            .iter()
+            .map(|r| clamp(r.safe_arc.0))
+            .fold(Real::INFINITY, Real::min);
+        let ymax = self
+            .rows
+            .iter()
+            .map(|r| clamp(r.safe_arc.1))
+            .fold(Real::NEG_INFINITY, Real::max);
         let mut chart = ChartBuilder::on(&top)
             .caption(
-                format!("Elbow angle over its safe band (A = {} mm)", self.amplitude_mm),
+                format!(
+                    "Elbow angle over its safe band (A = {} mm)",
+                    self.amplitude_mm
+                ),
                 ("sans-serif", 22),
             )
             .margin(12)
@@ -241,7 +280,9 @@ impl DemoReport {
             .draw_series(std::iter::once(Polygon::new(band, GREEN.mix(0.25))))
             .map_err(|e| e.to_string())?
             .label("safe arc")
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], GREEN.mix(0.25).filled()));
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 16, y + 5)], GREEN.mix(0.25).filled())
+            });
         chart
             .draw_series(LineSeries::new(
                 self.rows.iter().map(|r| (r.t, r.alpha)),
@@ -283,7 +324,9 @@ impl DemoReport {
                 ))
                 .map_err(|e| e.to_string())?
                 .label(format!("plane {}", k + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                });
         }
         chart
             .draw_series(LineSeries::new(

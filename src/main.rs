@@ -6,8 +6,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use elbowroom::cli;
-use elbowroom::kinematics::Branch;
 use elbowroom::demo::run_paper_demo;
+use elbowroom::kinematics::Branch;
 use elbowroom::redundancy::{PathSettings, ResolverSettings};
 use elbowroom::robot::Catalogue;
 use elbowroom::world::{World, load_world};
@@ -163,8 +163,16 @@ fn run(args: Args) -> Result<(), String> {
                 samples,
                 ..PathSettings::default()
             };
-            cli::run_path(model, &world, &resolve.settings(), &path, resolve.dt, stdin, stdout)
-                .map_err(|e| e.to_string())
+            cli::run_path(
+                model,
+                &world,
+                &resolve.settings(),
+                &path,
+                resolve.dt,
+                stdin,
+                stdout,
+            )
+            .map_err(|e| e.to_string())
         }
         Command::Demo { name: _, out } => {
             for (amplitude, stem) in [(1.0, "paper"), (100.0, "paper_100mm")] {

@@ -7,7 +7,9 @@ use crate::kinematics::{Branch, IkTarget};
 use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
 use crate::qp::{PathProblem, PathQpSettings, QpStatus, solve_path_qp};
 use crate::redundancy::joint_limits::joint_limit_arcs;
-use crate::redundancy::resolver::{ARC_INSET, MinClearance, Outcome, ResolveError, ResolverSettings};
+use crate::redundancy::resolver::{
+    ARC_INSET, MinClearance, Outcome, ResolveError, ResolverSettings,
+};
 use crate::redundancy::{ArcSet, PlaneArcs, plane_safe_arcs};
 use crate::robot::ArmModel;
 use crate::world::{Link, LinkCapsules, World, clearance_into, plane_in_base};
@@ -203,12 +205,9 @@ pub fn plan_path(
     let safe: Vec<Option<ArcSet>> = prepared
         .iter()
         .map(|p| match (&p.target, p.fixed_unsafe) {
-            (Some(t), false) => Some(
-                p.plane_set.intersection(
-                    &joint_limit_arcs(model, t, branch, &settings.joint_limits)
-                        .unwrap_or_default(),
-                ),
-            ),
+            (Some(t), false) => Some(p.plane_set.intersection(
+                &joint_limit_arcs(model, t, branch, &settings.joint_limits).unwrap_or_default(),
+            )),
             _ => None,
         })
         .collect();
@@ -374,7 +373,8 @@ pub fn plan_path(
                             // The exact arc end lies between the last feasible sample and `out`.
                             let arc = set.arc_containing(grid(j0)).expect("j0 is in the set");
                             let end = if dir > 0 { arc.1 } else { arc.0 };
-                            (angle_diff(end, grid(j0)) * dir as Real).clamp(0.0, step * (w + 1) as Real)
+                            (angle_diff(end, grid(j0)) * dir as Real)
+                                .clamp(0.0, step * (w + 1) as Real)
                         };
                     }
                     w += 1;
@@ -403,13 +403,18 @@ pub fn plan_path(
             reference.clone()
         };
         for (idx, i) in (s..e).enumerate() {
-            let t = prepared[i].target.as_ref().expect("a DP point is reachable");
+            let t = prepared[i]
+                .target
+                .as_ref()
+                .expect("a DP point is reachable");
             let tool = prepared[i].tool;
             // The QP answer between samples may graze an obstacle: check, else keep the DP sample
             // (which was checked).
             let mut a = wrap_angle(alphas[idx]);
             let mut c = min_clearance(model, world, t, a, &tool, &mut buf);
-            if c.is_some_and(|c| c.value < d_min) || !safe[i].as_ref().is_some_and(|s| s.contains(a)) {
+            if c.is_some_and(|c| c.value < d_min)
+                || !safe[i].as_ref().is_some_and(|s| s.contains(a))
+            {
                 a = dp_alpha[i];
                 c = min_clearance(model, world, t, a, &tool, &mut buf);
             }

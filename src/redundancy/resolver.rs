@@ -18,8 +18,8 @@ use crate::redundancy::joint_limits::{JointLimitSettings, joint_limit_arcs};
 use crate::redundancy::{ArcSet, Plane, PlaneArcs, Violation, plane_safe_arcs};
 use crate::robot::ArmModel;
 use crate::world::{
-    Link, LinkCapsules, PairClearance, PairSlope, World, clearance_and_slope_into,
-    clearance_into, plane_in_base,
+    Link, LinkCapsules, PairClearance, PairSlope, World, clearance_and_slope_into, clearance_into,
+    plane_in_base,
 };
 
 /// How far inside a safe arc's ends the solution is kept (radians), so that a QP answer on the
@@ -482,7 +482,8 @@ impl<'m> Resolver<'m> {
             return None;
         }
         let e = circle.point(alpha);
-        let links = LinkCapsules::from_points(self.model, &circle.shoulder, &e, &circle.wrist, tool);
+        let links =
+            LinkCapsules::from_points(self.model, &circle.shoulder, &e, &circle.wrist, tool);
         self.exact_pairs.clear();
         let summary = clearance_into(world.scene(), &links, Real::INFINITY, &mut self.exact_pairs);
         summary.min.map(|p| MinClearance {
@@ -566,7 +567,9 @@ impl<'m> Resolver<'m> {
             return Ok(self.hold(Outcome::Unreachable, diag));
         };
         let circle = target.circle;
-        let tool = (base_from_flange * model.flange_from_tool()).translation.vector;
+        let tool = (base_from_flange * model.flange_from_tool())
+            .translation
+            .vector;
 
         // 2. Planes (exact), and the fixed points.
         let plane_set = match plane_safe_arcs(

@@ -50,10 +50,12 @@ pub fn preset(name: &str) -> Option<ArmModel> {
                 lower: [-PI; 7],
                 upper: [PI; 7],
                 velocity: [Real::INFINITY; 7],
+                // The paper models links as lines; 30 mm bounds a slim arm of this size and
+                // keeps the shoulder clear of the paper's own planes (0.0495 m away).
                 link_radii: LinkRadii {
-                    upper_arm: 0.05,
-                    forearm: 0.05,
-                    hand: 0.04,
+                    upper_arm: 0.03,
+                    forearm: 0.03,
+                    hand: 0.03,
                 },
                 world_from_base: Pose::identity(),
                 flange_from_tool: Pose::identity(),
