@@ -81,7 +81,7 @@ fn parse_pose_row(text: &str, default_dt: Real) -> Result<(crate::math::Pose, Re
             ));
         }
     };
-    if !(dt > 0.0) {
+    if dt <= 0.0 {
         return Err(format!("dt = {dt} s must be > 0"));
     }
     let pose = pose_from_matrix(&Matrix4::from_row_slice(&m))
@@ -92,17 +92,24 @@ fn parse_pose_row(text: &str, default_dt: Real) -> Result<(crate::math::Pose, Re
 /// The resolve/path output header.
 pub const RESOLVE_HEADER: &str = "row,outcome,branch,alpha,q1,q2,q3,q4,q5,q6,q7,min_clearance";
 
-fn push_resolved(
-    buf: &mut String,
-    model: &ArmModel,
-    row: usize,
+/// One output row of `resolve` / `path`.
+struct Resolved<'a> {
     outcome: crate::redundancy::Outcome,
     branch: Option<Branch>,
     alpha: Option<Real>,
-    q: Option<&JointVector>,
+    q: Option<&'a JointVector>,
     min_clearance: Option<Real>,
-) {
+}
+
+fn push_resolved(buf: &mut String, model: &ArmModel, row: usize, r: Resolved<'_>) {
     use std::fmt::Write as _;
+    let Resolved {
+        outcome,
+        branch,
+        alpha,
+        q,
+        min_clearance,
+    } = r;
     let _ = write!(buf, "{row},{}", outcome.name());
     match branch {
         Some(b) => {
@@ -170,11 +177,13 @@ pub fn run_resolve(
             &mut buf,
             model,
             row,
-            sol.outcome,
-            sol.branch,
-            sol.alpha,
-            sol.q.as_ref(),
-            sol.diagnostics.min_clearance.map(|c| c.value),
+            Resolved {
+                outcome: sol.outcome,
+                branch: sol.branch,
+                alpha: sol.alpha,
+                q: sol.q.as_ref(),
+                min_clearance: sol.diagnostics.min_clearance.map(|c| c.value),
+            },
         );
         out.write_all(buf.as_bytes())?;
         Ok(())
@@ -216,11 +225,13 @@ pub fn run_path(
             &mut buf,
             model,
             row,
-            w.outcome,
-            w.q.and(plan.branch),
-            w.alpha,
-            w.q.as_ref(),
-            w.min_clearance.map(|c| c.value),
+            Resolved {
+                outcome: w.outcome,
+                branch: w.q.and(plan.branch),
+                alpha: w.alpha,
+                q: w.q.as_ref(),
+                min_clearance: w.min_clearance.map(|c| c.value),
+            },
         );
         out.write_all(buf.as_bytes())?;
     }

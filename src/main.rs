@@ -175,15 +175,20 @@ fn run(args: Args) -> Result<(), String> {
             .map_err(|e| e.to_string())
         }
         Command::Demo { name: _, out } => {
+            use std::io::Write as _;
+            let mut stdout = stdout;
             for (amplitude, stem) in [(1.0, "paper"), (100.0, "paper_100mm")] {
                 let report = run_paper_demo(amplitude, 0.5)?;
                 report.write(&out, stem)?;
-                println!("{}", report.summary());
-                println!(
-                    "  wrote {} and {}",
+                writeln!(
+                    stdout,
+                    "{}\n  wrote {} and {}",
+                    report.summary(),
                     out.join(format!("{stem}.csv")).display(),
                     out.join(format!("{stem}.svg")).display()
-                );
+                )
+                .and_then(|()| stdout.flush())
+                .map_err(|e| e.to_string())?;
             }
             Ok(())
         }

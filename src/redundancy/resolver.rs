@@ -26,6 +26,10 @@ use crate::world::{
 /// boundary (feasible only to the solver's tolerance) is still strictly safe.
 pub const ARC_INSET: Real = 1e-8;
 
+/// Clearance-row capacities of the QP workspaces a resolver keeps (the last is capped by
+/// `qp.clearance_rows`).
+pub const CLEARANCE_BUCKETS: [usize; 4] = [1, 4, 16, 64];
+
 /// Step for the central difference of the closed-form joint profiles in α (radians).
 const FD_STEP: Real = 1e-6;
 
@@ -293,7 +297,10 @@ pub struct SessionState {
 pub struct Resolver<'m> {
     model: &'m ArmModel,
     settings: ResolverSettings,
-    qp: ElbowQp,
+    /// QP workspaces by clearance-row capacity (see [`CLEARANCE_BUCKETS`]), built on first use:
+    /// Clarabel's cost grows with the row count, so a step with few nearby obstacles uses a
+    /// small problem, and each structure is set up once per session and then updated in place.
+    qps: Vec<(usize, ElbowQp)>,
     state: Option<SessionState>,
     planes_base: Vec<Plane>,
     planes_version: Option<u64>,
@@ -343,10 +350,9 @@ impl<'m> Resolver<'m> {
     /// [`ResolveError`] for invalid settings.
     pub fn new(model: &'m ArmModel, settings: ResolverSettings) -> Result<Self, ResolveError> {
         settings.validate()?;
-        let qp = ElbowQp::new(settings.qp.clone())?;
         Ok(Resolver {
             model,
-            qp,
+            qps: Vec::new(),
             state: None,
             planes_base: Vec::new(),
             planes_version: None,
@@ -705,7 +711,27 @@ impl<'m> Resolver<'m> {
                 margin_cap: self.settings.margin_cap,
                 clearance_cap: self.settings.clearance_cap,
             };
-            let sol = self.qp.solve(&problem)?;
+            let sol = {
+                let need = self.clearances.len().max(1);
+                let cap = CLEARANCE_BUCKETS
+                    .iter()
+                    .copied()
+                    .find(|b| *b >= need)
+                    .unwrap_or(need)
+                    .min(self.settings.qp.clearance_rows.max(need));
+                let i = match self.qps.iter().position(|(c, _)| *c == cap) {
+                    Some(i) => i,
+                    None => {
+                        let qs = QpSettings {
+                            clearance_rows: cap,
+                            ..self.settings.qp
+                        };
+                        self.qps.push((cap, ElbowQp::new(qs)?));
+                        self.qps.len() - 1
+                    }
+                };
+                self.qps[i].1.solve(&problem)?
+            };
             diag.linearisations += 1;
             diag.qp_iterations += sol.iterations;
             diag.qp_status = Some(sol.status);
