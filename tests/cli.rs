@@ -11,12 +11,11 @@ fn run(args: &[&str], stdin: &str) -> (bool, String, String) {
         .stderr(Stdio::piped())
         .spawn()
         .expect("the binary runs");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(stdin.as_bytes())
-        .unwrap();
+    // A command that fails before reading (a bad --world, say) closes its stdin early.
+    match child.stdin.take().unwrap().write_all(stdin.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+        r => r.unwrap(),
+    }
     let out = child.wait_with_output().unwrap();
     (
         out.status.success(),
@@ -158,4 +157,143 @@ fn robots_lists_the_catalogue_and_reads_a_config() {
     .unwrap();
     let (ok, _, err) = run(&["robots", "--config", cfg.to_str().unwrap()], "");
     assert!(!ok && err.contains("robots.toml"), "{err}");
+}
+
+fn pose_rows(robot: &str, qs: &[[f64; 7]], dt: Option<f64>) -> String {
+    let input: String = qs
+        .iter()
+        .map(|q| {
+            q.iter()
+                .map(|v| v.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+                + "\n"
+        })
+        .collect();
+    let (ok, fk, err) = run(&["fk", "--robot", robot], &input);
+    assert!(ok, "{err}");
+    fk.lines()
+        .skip(1)
+        .map(|l| {
+            let t: Vec<&str> = l.split(',').skip(7).take(16).collect();
+            let mut row = t.join(",");
+            if let Some(dt) = dt {
+                row.push_str(&format!(",{dt}"));
+            }
+            row + "\n"
+        })
+        .collect()
+}
+
+#[test]
+fn resolve_and_path_track_the_poses_and_report_outcomes() {
+    let qs: Vec<[f64; 7]> = (0..20)
+        .map(|k| {
+            let t = k as f64 * 0.01;
+            [0.2 + t, 0.6, -0.3, -1.3 + t, 0.4, 0.9, 0.1]
+        })
+        .collect();
+    let rows = pose_rows("iiwa14", &qs, Some(0.05));
+    let dir = std::env::temp_dir().join(format!("elbowroom-resolve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let world = dir.join("world.toml");
+    std::fs::write(
+        &world,
+        "[[plane]]\nnormal = [0.0, 0.0, 1.0]\noffset = 0.0\n\n[[obstacle]]\nname = \"post\"\nshape = \"capsule\"\nhalf_height = 0.5\nradius = 0.05\npose = { xyz = [-0.8, 0.0, 0.5] }\n",
+    )
+    .unwrap();
+    for cmd in ["resolve", "path"] {
+        let (ok, out, err) = run(
+            &[cmd, "--robot", "iiwa14", "--world", world.to_str().unwrap()],
+            &rows,
+        );
+        assert!(ok, "{cmd}: {err}");
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(lines[0], elbowroom::cli::RESOLVE_HEADER);
+        assert_eq!(lines.len(), 21, "{out}");
+        // Every row is ok, and its joints reproduce the commanded pose through fk.
+        let q_rows: String = lines[1..]
+            .iter()
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                assert_eq!(f.len(), 12);
+                assert_eq!(f[1], "ok", "{cmd}: {l}");
+                assert!(
+                    f[11].parse::<f64>().unwrap() >= 0.02,
+                    "{cmd}: clearance {l}"
+                );
+                f[4..11].join(",") + "\n"
+            })
+            .collect();
+        let back = pose_rows(
+            "iiwa14",
+            &q_rows
+                .lines()
+                .map(|l| {
+                    let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+                    <[f64; 7]>::try_from(v).unwrap()
+                })
+                .collect::<Vec<_>>(),
+            None,
+        );
+        for (a, b) in back.lines().zip(rows.lines()) {
+            let a: Vec<f64> = a.split(',').map(|x| x.parse().unwrap()).collect();
+            let b: Vec<f64> = b.split(',').take(16).map(|x| x.parse().unwrap()).collect();
+            for k in 0..16 {
+                assert!((a[k] - b[k]).abs() < 1e-9, "{cmd}: pose entry {k}");
+            }
+        }
+    }
+    // An unreachable row is reported and the stream goes on; a bad world file is an error.
+    let far = "1,0,0,3,0,1,0,0,0,0,1,0,0,0,0,1\n";
+    let (ok, out, _) = run(
+        &["resolve", "--robot", "iiwa14"],
+        &format!("{}{far}", rows.lines().next().unwrap().to_owned() + "\n"),
+    );
+    assert!(ok);
+    assert!(
+        out.lines().nth(2).unwrap().starts_with("1,unreachable,"),
+        "{out}"
+    );
+    std::fs::write(
+        &world,
+        "[[plane]]\nnormal = [0.0, 0.0, 0.0]\noffset = 1.0\n",
+    )
+    .unwrap();
+    let (ok, _, err) = run(
+        &[
+            "resolve",
+            "--robot",
+            "iiwa14",
+            "--world",
+            world.to_str().unwrap(),
+        ],
+        &rows,
+    );
+    assert!(
+        !ok && err.contains("world.toml") && err.contains("plane[0]"),
+        "{err}"
+    );
+}
+
+#[test]
+fn demo_writes_its_files_and_summary() {
+    let dir = std::env::temp_dir().join(format!("elbowroom-demo-{}", std::process::id()));
+    let (ok, out, err) = run(&["demo", "paper", "--out", dir.to_str().unwrap()], "");
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("amplitude 1 mm") && out.contains("(0 not ok)"),
+        "{out}"
+    );
+    for f in [
+        "paper.csv",
+        "paper.svg",
+        "paper_100mm.csv",
+        "paper_100mm.svg",
+    ] {
+        let meta = std::fs::metadata(dir.join(f)).unwrap();
+        assert!(meta.len() > 1000, "{f} is too small");
+    }
+    let svg = std::fs::read_to_string(dir.join("paper.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("Elbow angle"));
 }
