@@ -238,6 +238,16 @@ impl DemoReport {
         let root = SVGBackend::new(&svg, (1000, 760)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let (top, bottom) = root.split_vertically(420);
+        // Unwrap α along t so crossing ±π draws as a continuous curve; the band moves with it.
+        let mut unwrapped: Vec<(Real, Real, Real, Real)> = Vec::with_capacity(self.rows.len());
+        for r in &self.rows {
+            let a = match unwrapped.last() {
+                Some(&(_, prev, _, _)) => prev + crate::math::angle_diff(r.alpha, prev),
+                None => r.alpha,
+            };
+            let shift = a - r.alpha;
+            unwrapped.push((r.t, a, r.safe_arc.0 + shift, r.safe_arc.1 + shift));
+        }
         let t0 = self.rows.first().map_or(0.0, |r| r.t);
         let t1 = self.rows.last().map_or(1.0, |r| r.t);
         let clamp = |x: Real| x.clamp(-4.0 * std::f64::consts::PI, 4.0 * std::f64::consts::PI);
@@ -267,14 +277,13 @@ impl DemoReport {
         chart
             .configure_mesh()
             .x_desc("t")
-            .y_desc("α_E (rad)")
+            .y_desc("α_E (rad, unwrapped)")
             .draw()
             .map_err(|e| e.to_string())?;
-        let band: Vec<(Real, Real)> = self
-            .rows
+        let band: Vec<(Real, Real)> = unwrapped
             .iter()
-            .map(|r| (r.t, clamp(r.safe_arc.1)))
-            .chain(self.rows.iter().rev().map(|r| (r.t, clamp(r.safe_arc.0))))
+            .map(|r| (r.0, clamp(r.3)))
+            .chain(unwrapped.iter().rev().map(|r| (r.0, clamp(r.2))))
             .collect();
         chart
             .draw_series(std::iter::once(Polygon::new(band, GREEN.mix(0.25))))
@@ -285,7 +294,7 @@ impl DemoReport {
             });
         chart
             .draw_series(LineSeries::new(
-                self.rows.iter().map(|r| (r.t, r.alpha)),
+                unwrapped.iter().map(|r| (r.0, r.1)),
                 BLUE.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?

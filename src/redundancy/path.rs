@@ -62,6 +62,9 @@ pub struct PathPlan {
 
 const NONE: u32 = u32::MAX;
 
+/// Waypoints probed when choosing the path's branch.
+const BRANCH_PROBES: usize = 32;
+
 struct Prepared {
     target: Option<IkTarget>,
     tool: Vec3,
@@ -176,14 +179,17 @@ pub fn plan_path(
         })
         .collect();
 
-    // 2. The branch: the start's, or the one with the most waypoints that have a safe set.
+    // 2. The branch: the start's, or the one with the most waypoints that have a safe set,
+    // judged on at most BRANCH_PROBES evenly spaced waypoints (each probe costs eight
+    // joint-limit arc sets).
     let branch = match start {
         Some(q) => Branch::of(q),
         None => {
+            let stride = n.div_ceil(BRANCH_PROBES).max(1);
             let mut best = (Branch::ALL[0], 0usize, 0.0);
             for b in Branch::ALL {
                 let (mut count, mut width) = (0usize, 0.0);
-                for p in &prepared {
+                for p in prepared.iter().step_by(stride) {
                     if let (Some(t), false) = (&p.target, p.fixed_unsafe) {
                         let s = p.plane_set.intersection(
                             &joint_limit_arcs(model, t, b, &settings.joint_limits)

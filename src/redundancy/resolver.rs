@@ -30,6 +30,13 @@ pub const ARC_INSET: Real = 1e-8;
 /// `qp.clearance_rows`).
 pub const CLEARANCE_BUCKETS: [usize; 4] = [1, 4, 16, 64];
 
+/// The QP answer is re-linearised only while it moves by more than this (radians): exactness
+/// comes from the check after the QP, the linearisation only steers the choice.
+pub const RELINEARISE_TOL: Real = 1e-5;
+
+/// Spacing of the elbow angles tried when a session starts without state, radians.
+pub const START_SAMPLE_STEP: Real = PI / 36.0;
+
 /// Step for the central difference of the closed-form joint profiles in α (radians).
 const FD_STEP: Real = 1e-6;
 
@@ -67,7 +74,7 @@ impl Default for ResolverSettings {
             influence_distance: 0.3,
             alpha_rate: 2.0,
             trust_radius: 0.2,
-            max_linearisations: 4,
+            max_linearisations: 3,
             margin_cap: 0.5,
             clearance_cap: 0.2,
             joint_limits: JointLimitSettings::default(),
@@ -499,37 +506,50 @@ impl<'m> Resolver<'m> {
         })
     }
 
-    /// The branch and starting angle for a session with no state: the branch with the widest
-    /// safe set, the preferred angle if it is safe, else the middle of the widest arc.
+    /// The branch and starting angle for a session with no state: over every branch, the safe
+    /// elbow angle (sampled every [`START_SAMPLE_STEP`] and at the preferred angle) with the
+    /// largest smallest joint margin, so a session does not start against a limit.
     fn choose_start(
         &self,
         target: &IkTarget,
         plane_set: &ArcSet,
         preferred: Option<Real>,
     ) -> Option<(Branch, ArcSet, Real)> {
-        let mut best: Option<(Branch, ArcSet, Real)> = None;
+        let m = self.model;
+        let score = |alpha: Real, b: Branch| -> Real {
+            let q = m.joint_map().from_dh(&target.solve_branch(m, alpha, b).q);
+            (0..7)
+                .map(|j| joint_margin(m.lower()[j], m.upper()[j], q[j]))
+                .fold(Real::INFINITY, Real::min)
+                .min(self.settings.margin_cap)
+        };
+        let mut best: Option<(Branch, ArcSet, Real, Real)> = None;
         for b in Branch::ALL {
-            let joints = joint_limit_arcs(self.model, target, b, &self.settings.joint_limits)
+            let joints = joint_limit_arcs(m, target, b, &self.settings.joint_limits)
                 .unwrap_or_else(|_| ArcSet::empty());
             let set = plane_set.intersection(&joints);
-            let w = set.width();
-            if w > 0.0 && best.as_ref().is_none_or(|(_, _, bw)| w > *bw) {
-                best = Some((b, joints, w));
+            if set.is_empty() {
+                continue;
+            }
+            let consider = |alpha: Real, best: &mut Option<(Branch, ArcSet, Real, Real)>| {
+                let s = score(alpha, b);
+                if best.as_ref().is_none_or(|x| s > x.3) {
+                    *best = Some((b, joints.clone(), wrap_angle(alpha), s));
+                }
+            };
+            if let Some(p) = preferred.filter(|p| set.contains(*p)) {
+                // A safe preferred angle wins over any sampled one on margin ties.
+                consider(p, &mut best);
+            }
+            for (s0, e0) in set.arcs() {
+                let width = e0 - s0;
+                let n = ((width / START_SAMPLE_STEP).ceil() as usize).max(1);
+                for k in 0..n {
+                    consider(s0 + width * (k as Real + 0.5) / n as Real, &mut best);
+                }
             }
         }
-        let (branch, joints, _) = best?;
-        let set = plane_set.intersection(&joints);
-        let alpha = match preferred {
-            Some(p) if set.contains(p) => wrap_angle(p),
-            _ => {
-                let (s, e) = set
-                    .arcs()
-                    .max_by(|a, b| ccw(a.0, a.1).total_cmp(&ccw(b.0, b.1)))?;
-                let width = if set.is_full() { 2.0 * PI } else { ccw(s, e) };
-                wrap_angle(s + width / 2.0)
-            }
-        };
-        Some((branch, joints, alpha))
+        best.map(|(b, joints, alpha, _)| (b, joints, alpha))
     }
 
     /// Resolves one command against `world`.
@@ -745,7 +765,7 @@ impl<'m> Resolver<'m> {
             delta = sol.delta.clamp(lo, hi);
             let moved = (delta - delta0).abs();
             delta0 = delta;
-            if moved < 1e-7 {
+            if moved < RELINEARISE_TOL {
                 break;
             }
         }
