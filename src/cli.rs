@@ -435,6 +435,19 @@ pub fn write_robots(models: &[ArmModel], mut out: impl Write) -> std::io::Result
             deg(pp),
             deg(yy)
         )?;
+        let map = m.joint_map();
+        if !map.is_identity() {
+            writeln!(
+                out,
+                "  joint map:      q_dh = sign·q + offset; sign {:?}, offset (deg) [{}]",
+                map.sign,
+                map.offset
+                    .iter()
+                    .map(|o| format!("{:.3}", deg(*o)))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )?;
+        }
         if m.has_tool() {
             let f = m.flange_from_tool();
             let t = &f.translation.vector;

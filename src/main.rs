@@ -129,8 +129,17 @@ fn run(args: Args) -> Result<(), String> {
     let stdout = BufWriter::new(std::io::stdout().lock());
     match args.command {
         Command::Robots { config } => {
+            use std::io::Write as _;
             let cat = catalogue(config.as_ref())?;
-            cli::write_robots(cat.robots(), stdout).map_err(|e| e.to_string())
+            let mut stdout = stdout;
+            cli::write_robots(cat.robots(), &mut stdout).map_err(|e| e.to_string())?;
+            for m in cat.robots() {
+                if let Some(report) = cat.urdf_report(m.name()) {
+                    writeln!(stdout, "{} (from URDF):\n{report}", m.name())
+                        .map_err(|e| e.to_string())?;
+                }
+            }
+            stdout.flush().map_err(|e| e.to_string())
         }
         Command::Fk { robot } => {
             let cat = catalogue(robot.config.as_ref())?;
