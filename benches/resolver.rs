@@ -46,8 +46,8 @@ fn world_with(count: usize, rng: &mut StdRng) -> World {
             rng.random_range(0.1..1.4),
         );
         // Keep the obstacles out of the arm's immediate reach so steps stay Ok.
-        let p = if p.norm() < 0.9 {
-            p.normalize() * 0.9
+        let p = if p.norm() < 1.0 {
+            p.normalize() * 1.0
         } else {
             p
         };

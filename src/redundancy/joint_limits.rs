@@ -42,7 +42,7 @@
 use smallvec::SmallVec;
 
 use crate::kinematics::{Branch, IkTarget, SINGULAR_TOL};
-use crate::math::{Mat3, PI, Real, rot_z, wrap_angle};
+use crate::math::{JointVector, Mat3, PI, Real, rot_z, wrap_angle};
 use crate::redundancy::ArcSet;
 use crate::robot::ArmModel;
 
@@ -276,8 +276,25 @@ pub fn joint_limit_detail(
         roots.push(wrap_angle(a + band));
     }
 
+    // Classify a sub-arc by its midpoint's joints, evaluated from the same waves as the roots
+    // (the IK's ZYZ read-out: `q1 = atan2(g·M23, g·M13)`, `q2 = −σ1·g·acos M33`,
+    // `q3 = τ_s·atan2(g·M32, −g·M31)` with `g = ±1` the branch's shoulder flip, likewise the
+    // wrist) — six atan2/acos instead of a full IK per sub-arc. The dense-sampling tests compare
+    // against `IkTarget::solve_branch`.
+    let [g2, _, g6] = branch.signs();
+    let gs = if -s[0] * g2 > 0.0 { 1.0 } else { -1.0 };
+    let gw = if -s[4] * g6 > 0.0 { 1.0 } else { -1.0 };
     let inside = |alpha: Real| {
-        let q = target.solve_branch(model, alpha, branch).q;
+        let (sa, ca) = alpha.sin_cos();
+        let ev = |w: &Wave| w.a * sa + w.b * ca + w.c;
+        let mut q = JointVector::zeros();
+        for (j, n, d, kappa) in &pivots {
+            let g = if *j < 3 { gs } else { gw };
+            q[*j] = kappa * (g * ev(n)).atan2(g * ev(d));
+        }
+        q[1] = -s[0] * gs * ev(&hinges[0].1).clamp(-1.0, 1.0).acos();
+        q[5] = -s[4] * gw * ev(&hinges[1].1).clamp(-1.0, 1.0).acos();
+        q[3] = q4;
         model.within_limits(&q)
     };
     roots.sort_unstable_by(Real::total_cmp);

@@ -584,9 +584,14 @@ mod tests {
         let q = JointVector::from([0.0, 0.9, 0.0, -1.4, 0.0, 0.8, 0.0]);
         let pose = forward_kinematics(&model, &q);
         let circle = elbow_circle(&model, &pose).unwrap();
-        // The planes pass (0.3 + 0.2)/√102 ≈ 0.0495 m from the shoulder, inside the preset's
-        // 0.05 m upper-arm capsule: no elbow angle can fix that, and the outcome says so.
-        let out = plane_safe_arcs(&model, &circle, pose.translation.vector, &planes, 0.0).unwrap();
+        // The planes pass (0.3 + 0.2)/√102 ≈ 0.0495 m from the shoulder: with the preset's
+        // 0.03 m upper-arm capsule and 0.03 m of safety the shoulder is too close, no elbow
+        // angle can fix that, and the outcome says so (with 0.01 m it is clear; see below).
+        assert_eq!(model.link_radii().upper_arm, 0.03);
+        let clear =
+            plane_safe_arcs(&model, &circle, pose.translation.vector, &planes, 0.01).unwrap();
+        assert!(matches!(clear, PlaneArcs::Arcs(_)), "{clear:?}");
+        let out = plane_safe_arcs(&model, &circle, pose.translation.vector, &planes, 0.03).unwrap();
         let PlaneArcs::FixedPointUnsafe(v) = out else {
             panic!("the shoulder capsule crosses the paper's planes: {out:?}")
         };

@@ -13,7 +13,7 @@ use smallvec::SmallVec;
 
 use crate::kinematics::{Branch, ElbowCircle, IkTarget};
 use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
-use crate::qp::{ElbowProblem, ElbowQp, LinearRow, QpError, QpSettings, QpStatus};
+use crate::qp::{ElbowProblem, ElbowQp, LinearRow, QpError, QpSettings, QpStatus, SolverSettings};
 use crate::redundancy::joint_limits::{JointLimitSettings, joint_limit_arcs};
 use crate::redundancy::{ArcSet, Plane, PlaneArcs, Violation, plane_safe_arcs};
 use crate::robot::ArmModel;
@@ -26,13 +26,25 @@ use crate::world::{
 /// boundary (feasible only to the solver's tolerance) is still strictly safe.
 pub const ARC_INSET: Real = 1e-8;
 
-/// Clearance-row capacities of the QP workspaces a resolver keeps (the last is capped by
-/// `qp.clearance_rows`).
-pub const CLEARANCE_BUCKETS: [usize; 4] = [1, 4, 16, 64];
+/// Row capacities of the QP workspaces a resolver keeps, for margin rows and for clearance
+/// rows (a step uses the smallest bucket that holds its rows; beyond the last, the exact count,
+/// capped by `qp.margin_rows` / `qp.clearance_rows`).
+pub const ROW_BUCKETS: [usize; 4] = [1, 4, 16, 64];
+
+/// The smallest bucket holding `need` rows, at most `cap` (but never below `need`).
+fn bucket(need: usize, cap: usize) -> usize {
+    let need = need.max(1);
+    ROW_BUCKETS
+        .iter()
+        .copied()
+        .find(|b| *b >= need)
+        .unwrap_or(need)
+        .min(cap.max(need))
+}
 
 /// The QP answer is re-linearised only while it moves by more than this (radians): exactness
 /// comes from the check after the QP, the linearisation only steers the choice.
-pub const RELINEARISE_TOL: Real = 1e-5;
+pub const RELINEARISE_TOL: Real = 1e-3;
 
 /// Spacing of the elbow angles tried when a session starts without state, radians.
 pub const START_SAMPLE_STEP: Real = PI / 36.0;
@@ -78,7 +90,20 @@ impl Default for ResolverSettings {
             margin_cap: 0.5,
             clearance_cap: 0.2,
             joint_limits: JointLimitSettings::default(),
-            qp: QpSettings::default(),
+            // The per-cycle QP is tiny and unit-scaled (radians, normalised margins, metres), and
+            // its answer is re-checked exactly afterwards: 1e-7 tolerances without equilibration
+            // or refinement cut Clarabel's work roughly in half (STACK.md §5).
+            qp: QpSettings {
+                solver: SolverSettings {
+                    tol_gap_abs: 1e-7,
+                    tol_gap_rel: 1e-7,
+                    tol_feas: 1e-7,
+                    equilibrate: false,
+                    iterative_refinement: false,
+                    ..SolverSettings::default()
+                },
+                ..QpSettings::default()
+            },
             fallback_samples: 256,
         }
     }
@@ -304,10 +329,10 @@ pub struct SessionState {
 pub struct Resolver<'m> {
     model: &'m ArmModel,
     settings: ResolverSettings,
-    /// QP workspaces by clearance-row capacity (see [`CLEARANCE_BUCKETS`]), built on first use:
+    /// QP workspaces by (margin, clearance) row capacity (see [`ROW_BUCKETS`]), built on first use:
     /// Clarabel's cost grows with the row count, so a step with few nearby obstacles uses a
     /// small problem, and each structure is set up once per session and then updated in place.
-    qps: Vec<(usize, ElbowQp)>,
+    qps: Vec<((usize, usize), ElbowQp)>,
     state: Option<SessionState>,
     planes_base: Vec<Plane>,
     planes_version: Option<u64>,
@@ -424,8 +449,10 @@ impl<'m> Resolver<'m> {
         }
     }
 
-    /// The joint-margin rows (value, slope in α) at `alpha` on `branch`.
-    fn margin_rows(&mut self, target: &IkTarget, alpha: Real, branch: Branch) {
+    /// The joint-margin rows (value, slope in α) at `alpha` on `branch` that can bind within
+    /// `reach` radians of it: a row whose value stays above the cap over the whole reachable
+    /// interval can never be the minimum that the epigraph sees, so it is left out (exactly).
+    fn margin_rows(&mut self, target: &IkTarget, alpha: Real, branch: Branch, reach: Real) {
         let m = self.model;
         let map = m.joint_map();
         let q = map.from_dh(&target.solve_branch(m, alpha, branch).q);
@@ -439,20 +466,34 @@ impl<'m> Resolver<'m> {
             }
             let h = (hi - lo) / 2.0;
             let dq = angle_diff(qp[j], qm[j]) / (2.0 * FD_STEP);
-            self.margins.push(LinearRow {
-                value: (q[j] - lo) / h,
-                slope: dq / h,
-            });
-            self.margins.push(LinearRow {
-                value: (hi - q[j]) / h,
-                slope: -dq / h,
-            });
+            for row in [
+                LinearRow {
+                    value: (q[j] - lo) / h,
+                    slope: dq / h,
+                },
+                LinearRow {
+                    value: (hi - q[j]) / h,
+                    slope: -dq / h,
+                },
+            ] {
+                if row.value - row.slope.abs() * reach <= self.settings.margin_cap {
+                    self.margins.push(row);
+                }
+            }
         }
     }
 
-    /// The clearance rows at `alpha` within the influence distance, smallest first, up to the
-    /// QP's capacity.
-    fn clearance_rows(&mut self, world: &World, circle: &ElbowCircle, alpha: Real, tool: &Vec3) {
+    /// The clearance rows at `alpha` within the influence distance that can bind within `reach`
+    /// radians (above both the cap and `d_min` over the whole interval, a row constrains
+    /// nothing), smallest first, up to the QP's capacity.
+    fn clearance_rows(
+        &mut self,
+        world: &World,
+        circle: &ElbowCircle,
+        alpha: Real,
+        tool: &Vec3,
+        reach: Real,
+    ) {
         self.pairs.clear();
         self.clearances.clear();
         if world.scene().is_empty() {
@@ -468,7 +509,13 @@ impl<'m> Resolver<'m> {
             &mut self.pairs,
         );
         // The hand does not move with α; it is checked once per pose instead.
-        self.pairs.retain(|p| p.clearance.link != Link::Hand);
+        let floor = self
+            .settings
+            .clearance_cap
+            .max(self.settings.safety_distance);
+        self.pairs.retain(|p| {
+            p.clearance.link != Link::Hand && p.clearance.value - p.slope.abs() * reach <= floor
+        });
         let cap = self.settings.qp.clearance_rows;
         if self.pairs.len() > cap {
             self.pairs.select_nth_unstable_by(cap, |a, b| {
@@ -716,8 +763,12 @@ impl<'m> Resolver<'m> {
         let mut delta = delta0;
         for _ in 0..self.settings.max_linearisations {
             let a0 = alpha_c + delta0;
-            self.margin_rows(&target, a0, branch);
-            self.clearance_rows(world, &circle, a0, &tool);
+            // How far the QP can move from the linearisation point.
+            let reach = (hi - delta0)
+                .max(delta0 - lo)
+                .min(self.settings.trust_radius);
+            self.margin_rows(&target, a0, branch, reach);
+            self.clearance_rows(world, &circle, a0, &tool, reach);
             let problem = ElbowProblem {
                 delta_lo: lo,
                 delta_hi: hi,
@@ -732,21 +783,19 @@ impl<'m> Resolver<'m> {
                 clearance_cap: self.settings.clearance_cap,
             };
             let sol = {
-                let need = self.clearances.len().max(1);
-                let cap = CLEARANCE_BUCKETS
-                    .iter()
-                    .copied()
-                    .find(|b| *b >= need)
-                    .unwrap_or(need)
-                    .min(self.settings.qp.clearance_rows.max(need));
-                let i = match self.qps.iter().position(|(c, _)| *c == cap) {
+                let key = (
+                    bucket(self.margins.len(), self.settings.qp.margin_rows),
+                    bucket(self.clearances.len(), self.settings.qp.clearance_rows),
+                );
+                let i = match self.qps.iter().position(|(k, _)| *k == key) {
                     Some(i) => i,
                     None => {
                         let qs = QpSettings {
-                            clearance_rows: cap,
+                            margin_rows: key.0,
+                            clearance_rows: key.1,
                             ..self.settings.qp
                         };
-                        self.qps.push((cap, ElbowQp::new(qs)?));
+                        self.qps.push((key, ElbowQp::new(qs)?));
                         self.qps.len() - 1
                     }
                 };
