@@ -228,7 +228,8 @@ pub enum Outcome {
     NoSafeElbow,
     /// The joint limits (alone, or with the planes) leave no elbow angle on this branch.
     JointLimits,
-    /// Safe elbow angles exist but not within the α_E rate limit of the current one.
+    /// Safe elbow angles exist but not within the α_E rate limit of the current one (over the
+    /// time since the last commanded configuration).
     RateLimited,
     /// The safe configuration would need a joint faster than its velocity limit.
     VelocityLimited,
@@ -323,6 +324,9 @@ pub struct SessionState {
     pub elbow: Vec3,
     /// The world version of the last solution.
     pub world_version: u64,
+    /// Seconds since `q` was commanded, counting the steps held since (rate and speed limits
+    /// apply over this span, not just the last `dt`).
+    pub elapsed: Real,
 }
 
 /// The online resolver of one robot session: model, settings, QP workspace, state.
@@ -421,6 +425,7 @@ impl<'m> Resolver<'m> {
             q: *q,
             elbow: p.elbow,
             world_version,
+            elapsed: 0.0,
         });
     }
 
@@ -628,6 +633,14 @@ impl<'m> Resolver<'m> {
             ));
         }
         self.refresh_planes(world);
+        // Time since the last commanded configuration: held steps add up.
+        let span = match &mut self.state {
+            Some(s) => {
+                s.elapsed += dt;
+                s.elapsed
+            }
+            None => dt,
+        };
         let model = self.model;
         let mut diag = Diagnostics {
             world_version: world.version(),
@@ -689,7 +702,7 @@ impl<'m> Resolver<'m> {
         }
 
         // 3. Branch, joint arcs, continuity angle.
-        let rate = self.settings.alpha_rate * dt;
+        let rate = self.settings.alpha_rate * span;
         let (branch, joint_set, alpha_c, first) = match self.state {
             Some(s) => {
                 let joints =
@@ -864,7 +877,7 @@ impl<'m> Resolver<'m> {
         }
         if let Some(s) = &self.state {
             let v = model.velocity_limits();
-            let too_fast = (0..7).any(|j| angle_diff(sol.q[j], s.q[j]).abs() > v[j] * dt);
+            let too_fast = (0..7).any(|j| angle_diff(sol.q[j], s.q[j]).abs() > v[j] * span);
             if too_fast {
                 return Ok(self.hold(Outcome::VelocityLimited, diag));
             }
@@ -876,6 +889,7 @@ impl<'m> Resolver<'m> {
             q: sol.q,
             elbow,
             world_version: world.version(),
+            elapsed: 0.0,
         });
         Ok(Solution {
             outcome: Outcome::Ok,
