@@ -354,6 +354,24 @@ pub fn run_ik(
     Ok(())
 }
 
+/// `xyz [..] m, rpy [..] deg` of a pose, rounded to 1e-12 m so rounding noise reads as 0.
+fn describe_pose(p: &crate::math::Pose) -> String {
+    // `+ 0.0` turns −0 into 0.
+    let r = |x: Real| (x * 1e12).round() / 1e12 + 0.0;
+    let a = |x: Real| (x.to_degrees() * 1e3).round() / 1e3 + 0.0;
+    let t = &p.translation.vector;
+    let (rr, pp, yy) = p.rotation.euler_angles();
+    format!(
+        "xyz [{}, {}, {}] m, rpy [{:.3}, {:.3}, {:.3}] deg",
+        r(t.x),
+        r(t.y),
+        r(t.z),
+        a(rr),
+        a(pp),
+        a(yy)
+    )
+}
+
 /// `elbowroom robots`: a readable description of every robot in the catalogue.
 ///
 /// # Errors
@@ -422,18 +440,10 @@ pub fn write_robots(models: &[ArmModel], mut out: impl Write) -> std::io::Result
                 e_t.x, e_t.y, e_t.z, e_r.x, e_r.y, e_r.z
             )?,
         }
-        let b = m.world_from_base();
-        let t = &b.translation.vector;
-        let (rr, pp, yy) = b.rotation.euler_angles();
         writeln!(
             out,
-            "  world_from_base: xyz [{}, {}, {}] m, rpy [{:.3}, {:.3}, {:.3}] deg",
-            t.x,
-            t.y,
-            t.z,
-            deg(rr),
-            deg(pp),
-            deg(yy)
+            "  world_from_base: {}",
+            describe_pose(m.world_from_base())
         )?;
         let map = m.joint_map();
         if !map.is_identity() {
@@ -449,18 +459,10 @@ pub fn write_robots(models: &[ArmModel], mut out: impl Write) -> std::io::Result
             )?;
         }
         if m.has_tool() {
-            let f = m.flange_from_tool();
-            let t = &f.translation.vector;
-            let (rr, pp, yy) = f.rotation.euler_angles();
             writeln!(
                 out,
-                "  flange_from_tool: xyz [{}, {}, {}] m, rpy [{:.3}, {:.3}, {:.3}] deg",
-                t.x,
-                t.y,
-                t.z,
-                deg(rr),
-                deg(pp),
-                deg(yy)
+                "  flange_from_tool: {}",
+                describe_pose(m.flange_from_tool())
             )?;
         }
     }
