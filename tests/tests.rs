@@ -4,10 +4,15 @@
 //! - `ik_round_trip`: FK∘IK on every branch, for the presets and random SRS arms (proptest).
 //! - `singularities`: the neighbourhoods of every singularity give finite, flagged answers.
 //! - `cli`: the batch command line end to end.
+//! - `resolver`: the online resolver is safe (independent check), continuous, follows world
+//!   changes, and reports every outcome honestly; the paper demo's rows are safe.
+//! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
 
 mod util;
 
 mod cli;
 mod fk_reference;
 mod ik_round_trip;
+mod path;
+mod resolver;
 mod singularities;
