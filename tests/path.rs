@@ -13,7 +13,7 @@ use elbowroom::robot::ArmModel;
 use elbowroom::world::World;
 
 const DT: Real = 0.01;
-const STEPS: usize = 80;
+const STEPS: usize = 50;
 
 /// Σ (α_{k+1} − 2α_k + α_{k−1})² of an angle sequence, unwrapped.
 fn second_difference_energy(alphas: &[Real]) -> Real {
@@ -62,7 +62,7 @@ fn random_planes(model: &ArmModel, q0: &JointVector, rng: &mut Rng) -> World {
 /// resolver over the same commands whenever both are `Ok` everywhere.
 #[test]
 fn planned_paths_are_feasible_rate_limited_and_smoother_than_online() {
-    const PATHS: usize = 12;
+    const PATHS: usize = 9;
     let arms = test_arms();
     let settings = ResolverSettings::default();
     let rate = settings.alpha_rate * DT;

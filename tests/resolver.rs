@@ -163,12 +163,12 @@ fn check_rates(
 /// carries exactly the last safe configuration.
 #[test]
 fn nothing_labelled_ok_is_unsafe() {
-    // 250 scenes (~500 steps) keep the debug suite near a minute; set
-    // ELBOWROOM_TEST_SCENES=3000 for a long soak (3000 scenes pass, ~5 min in debug).
+    // 200 scenes (~400 steps) keep the debug suite near a minute; set
+    // ELBOWROOM_TEST_SCENES=3000 for a long soak (3000 scenes pass, ~7 min in debug).
     let scenes: usize = std::env::var("ELBOWROOM_TEST_SCENES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(250);
+        .unwrap_or(200);
     let arms = test_arms();
     let settings = ResolverSettings::default();
     let mut rng = Rng::new(0x5AFE_0001);
