@@ -60,7 +60,10 @@ pub struct ResolverSettings {
     pub safety_distance: Real,
     /// Obstacles farther than this from a link are not linearised, metres.
     pub influence_distance: Real,
-    /// Largest elbow-angle rate, rad/s: `|Δα| ≤ alpha_rate · Δt`.
+    /// Largest elbow rate about the shoulder–wrist axis, rad/s: `|α − α_c| ≤ alpha_rate · Δt`,
+    /// with α_c the previous elbow projected onto the new circle. (The α_E coordinate itself
+    /// may change by more when the reference frame turns with the wrist near its singular set;
+    /// the elbow does not.)
     pub alpha_rate: Real,
     /// Trust region of each linearisation, radians.
     pub trust_radius: Real,
@@ -228,8 +231,7 @@ pub enum Outcome {
     NoSafeElbow,
     /// The joint limits (alone, or with the planes) leave no elbow angle on this branch.
     JointLimits,
-    /// Safe elbow angles exist but not within the α_E rate limit of the current one (over the
-    /// time since the last commanded configuration).
+    /// Safe elbow angles exist but not within the α_E rate limit of the current one.
     RateLimited,
     /// The safe configuration would need a joint faster than its velocity limit.
     VelocityLimited,
@@ -324,9 +326,6 @@ pub struct SessionState {
     pub elbow: Vec3,
     /// The world version of the last solution.
     pub world_version: u64,
-    /// Seconds since `q` was commanded, counting the steps held since (rate and speed limits
-    /// apply over this span, not just the last `dt`).
-    pub elapsed: Real,
 }
 
 /// The online resolver of one robot session: model, settings, QP workspace, state.
@@ -339,11 +338,13 @@ pub struct Resolver<'m> {
     qps: Vec<((usize, usize), ElbowQp)>,
     state: Option<SessionState>,
     planes_base: Vec<Plane>,
-    planes_version: Option<u64>,
     pairs: Vec<PairSlope>,
     exact_pairs: Vec<PairClearance>,
     margins: Vec<LinearRow>,
     clearances: Vec<LinearRow>,
+    /// DH joints at the last linearisation point and their derivative in α (rad/rad).
+    q_lin: JointVector,
+    dq_lin: JointVector,
 }
 
 impl std::fmt::Debug for Resolver<'_> {
@@ -391,11 +392,12 @@ impl<'m> Resolver<'m> {
             qps: Vec::new(),
             state: None,
             planes_base: Vec::new(),
-            planes_version: None,
             pairs: Vec::with_capacity(64),
             exact_pairs: Vec::with_capacity(64),
             margins: Vec::with_capacity(14),
             clearances: Vec::with_capacity(settings.qp.clearance_rows),
+            q_lin: JointVector::zeros(),
+            dq_lin: JointVector::zeros(),
             settings,
         })
     }
@@ -425,7 +427,6 @@ impl<'m> Resolver<'m> {
             q: *q,
             elbow: p.elbow,
             world_version,
-            elapsed: 0.0,
         });
     }
 
@@ -434,13 +435,14 @@ impl<'m> Resolver<'m> {
         self.state = state;
     }
 
+    /// The world's planes in the base frame, recomputed every step into a reused buffer (a
+    /// cache keyed on the version alone confused two worlds built with the same version).
     fn refresh_planes(&mut self, world: &World) {
-        if self.planes_version != Some(world.version()) {
+        {
             self.planes_base.clear();
             let wb = self.model.world_from_base();
             self.planes_base
                 .extend(world.planes().iter().map(|p| plane_in_base(p, wb)));
-            self.planes_version = Some(world.version());
         }
     }
 
@@ -460,9 +462,14 @@ impl<'m> Resolver<'m> {
     fn margin_rows(&mut self, target: &IkTarget, alpha: Real, branch: Branch, reach: Real) {
         let m = self.model;
         let map = m.joint_map();
-        let q = map.from_dh(&target.solve_branch(m, alpha, branch).q);
-        let qp = map.from_dh(&target.solve_branch(m, alpha + FD_STEP, branch).q);
-        let qm = map.from_dh(&target.solve_branch(m, alpha - FD_STEP, branch).q);
+        let (q0, q1, q2) = (
+            target.solve_branch(m, alpha, branch).q,
+            target.solve_branch(m, alpha + FD_STEP, branch).q,
+            target.solve_branch(m, alpha - FD_STEP, branch).q,
+        );
+        self.q_lin = q0;
+        self.dq_lin = JointVector::from_fn(|j, _| angle_diff(q1[j], q2[j]) / (2.0 * FD_STEP));
+        let (q, qp, qm) = (map.from_dh(&q0), map.from_dh(&q1), map.from_dh(&q2));
         self.margins.clear();
         for j in 0..7 {
             let (lo, hi) = (m.lower()[j], m.upper()[j]);
@@ -560,7 +567,8 @@ impl<'m> Resolver<'m> {
 
     /// The branch and starting angle for a session with no state: over every branch, the safe
     /// elbow angle (sampled every [`START_SAMPLE_STEP`] and at the preferred angle) with the
-    /// largest smallest joint margin, so a session does not start against a limit.
+    /// largest smallest joint margin (capped), then the most room to the safe set's ends, so a
+    /// session does not start against a limit or a plane.
     fn choose_start(
         &self,
         target: &IkTarget,
@@ -583,8 +591,12 @@ impl<'m> Resolver<'m> {
             if set.is_empty() {
                 continue;
             }
+            // Ties in margin (unlimited joints, or every margin above the cap) go to the angle
+            // farthest from the safe set's ends, i.e. the middle of the widest arc.
+            let outside = set.complement();
             let consider = |alpha: Real, best: &mut Option<(Branch, ArcSet, Real, Real)>| {
-                let s = score(alpha, b);
+                let room = outside.distance(alpha).unwrap_or(PI).min(PI);
+                let s = score(alpha, b) + 1e-3 * room;
                 if best.as_ref().is_none_or(|x| s > x.3) {
                     *best = Some((b, joints.clone(), wrap_angle(alpha), s));
                 }
@@ -633,14 +645,9 @@ impl<'m> Resolver<'m> {
             ));
         }
         self.refresh_planes(world);
-        // Time since the last commanded configuration: held steps add up.
-        let span = match &mut self.state {
-            Some(s) => {
-                s.elapsed += dt;
-                s.elapsed
-            }
-            None => dt,
-        };
+        // Rate and speed limits apply over this step's dt: a held step leaves the robot where
+        // it was, so the motion to the next configuration still happens within one dt.
+        let span = dt;
         let model = self.model;
         let mut diag = Diagnostics {
             world_version: world.version(),
@@ -782,9 +789,33 @@ impl<'m> Resolver<'m> {
                 .min(self.settings.trust_radius);
             self.margin_rows(&target, a0, branch, reach);
             self.clearance_rows(world, &circle, a0, &tool, reach);
+            // Joint speeds, linearised: |q_j(δ) − q_prev,j| ≤ v_j·span gives an interval of δ
+            // per joint; their intersection bounds the QP (the exact check follows).
+            let (mut vlo, mut vhi) = (lo, hi);
+            if let Some(st) = &self.state {
+                for (j, vj) in model.velocity_limits().iter().enumerate() {
+                    if !vj.is_finite() {
+                        continue;
+                    }
+                    let off = angle_diff(self.q_lin[j], st.q[j]);
+                    let (g, room) = (self.dq_lin[j], vj * span);
+                    if g.abs() < 1e-12 {
+                        continue;
+                    }
+                    // off + g (δ − δ0) ∈ [−room, room]
+                    let (a, b) = ((-room - off) / g + delta0, (room - off) / g + delta0);
+                    vlo = vlo.max(a.min(b));
+                    vhi = vhi.min(a.max(b));
+                }
+            }
+            if vlo > vhi {
+                // Even the linearised speeds cannot be met: let the exact check decide on the
+                // interval (it may still find a slower angle).
+                break;
+            }
             let problem = ElbowProblem {
-                delta_lo: lo,
-                delta_hi: hi,
+                delta_lo: vlo,
+                delta_hi: vhi,
                 rate: rate_bound,
                 delta_0: delta0,
                 trust_radius: self.settings.trust_radius,
@@ -824,7 +855,7 @@ impl<'m> Resolver<'m> {
                 }
                 return Ok(self.hold(Outcome::SolverFailed, diag));
             }
-            delta = sol.delta.clamp(lo, hi);
+            delta = sol.delta.clamp(vlo, vhi);
             let moved = (delta - delta0).abs();
             delta0 = delta;
             if moved < RELINEARISE_TOL {
@@ -832,68 +863,80 @@ impl<'m> Resolver<'m> {
             }
         }
 
-        // 6. IK and the independent check.
-        let mut alpha = wrap_angle(alpha_c + delta);
+        // 6. IK and the independent check: limits, exact clearance, joint speeds. If the QP's
+        // answer fails it (the linearisation was wrong), the allowed interval is searched,
+        // nearest first, for an angle that passes; nothing unchecked is ever called Ok.
         let d_min = self.settings.safety_distance;
-        let mut min_c = self.exact_min_clearance(world, &circle, alpha, &tool);
-        if min_c.is_some_and(|c| c.value < d_min) {
-            diag.used_fallback = true;
-            let n = self.settings.fallback_samples;
-            let mut found = None;
-            // Candidates nearest the QP answer first.
-            let mut cands: SmallVec<[Real; 512]> = (0..n)
-                .map(|k| lo + (hi - lo) * k as Real / (n - 1) as Real)
-                .collect();
-            cands.sort_by(|a, b| (a - delta).abs().total_cmp(&(b - delta).abs()));
-            for d in cands {
-                let a = wrap_angle(alpha_c + d);
-                let c = self.exact_min_clearance(world, &circle, a, &tool);
-                if c.is_none_or(|c| c.value >= d_min) {
-                    found = Some((a, c));
-                    break;
+        let prev_q = self.state.map(|s| s.q);
+        let v = *model.velocity_limits();
+        let check =
+            |this: &mut Self, a: Real| -> Result<(JointVector, Option<MinClearance>), Outcome> {
+                let sol = target.solve_branch(model, a, branch);
+                if !model.within_limits(&sol.q) {
+                    return Err(Outcome::JointLimits);
+                }
+                if let Some(pq) = prev_q
+                    && (0..7).any(|j| angle_diff(sol.q[j], pq[j]).abs() > v[j] * span)
+                {
+                    return Err(Outcome::VelocityLimited);
+                }
+                let c = this.exact_min_clearance(world, &circle, a, &tool);
+                if c.is_some_and(|c| c.value < d_min) {
+                    return Err(Outcome::NoSafeElbow);
+                }
+                Ok((sol.q, c))
+            };
+        let mut alpha = wrap_angle(alpha_c + delta);
+        let checked = match check(self, alpha) {
+            Ok(x) => x,
+            Err(first) => {
+                diag.used_fallback = true;
+                let n = self.settings.fallback_samples;
+                let mut cands: SmallVec<[Real; 512]> = (0..n)
+                    .map(|k| lo + (hi - lo) * k as Real / (n - 1) as Real)
+                    .collect();
+                // The current elbow first (holding still is often the answer), then nearest
+                // to the QP's choice.
+                cands.push(d0.clamp(lo, hi));
+                cands.sort_by(|a, b| (a - delta).abs().total_cmp(&(b - delta).abs()));
+                let mut found = None;
+                for d in cands {
+                    let a = wrap_angle(alpha_c + d);
+                    if let Ok(x) = check(self, a) {
+                        found = Some((a, x));
+                        break;
+                    }
+                }
+                match found {
+                    Some((a, x)) => {
+                        alpha = a;
+                        x
+                    }
+                    None => {
+                        diag.min_clearance = self.exact_min_clearance(world, &circle, alpha, &tool);
+                        return Ok(self.hold(first, diag));
+                    }
                 }
             }
-            match found {
-                Some((a, c)) => {
-                    alpha = a;
-                    min_c = c;
-                }
-                None => {
-                    diag.min_clearance = min_c;
-                    return Ok(self.hold(Outcome::NoSafeElbow, diag));
-                }
-            }
-        }
+        };
+        let (q, min_c) = checked;
         diag.min_clearance = min_c;
-        let sol = target.solve_branch(model, alpha, branch);
-        let q_user = model.joint_map().from_dh(&sol.q);
+        let q_user = model.joint_map().from_dh(&q);
         for j in 0..7 {
             diag.joint_margins[j] = joint_margin(model.lower()[j], model.upper()[j], q_user[j]);
         }
-        if !model.within_limits(&sol.q) {
-            // The arcs are exact to ~1e-9 rad and the answer is kept ARC_INSET inside them; a
-            // failure here is a bug, and it is reported, not hidden.
-            return Ok(self.hold(Outcome::JointLimits, diag));
-        }
-        if let Some(s) = &self.state {
-            let v = model.velocity_limits();
-            let too_fast = (0..7).any(|j| angle_diff(sol.q[j], s.q[j]).abs() > v[j] * span);
-            if too_fast {
-                return Ok(self.hold(Outcome::VelocityLimited, diag));
-            }
-        }
+        let sol_q = q;
         let elbow = circle.point(alpha);
         self.state = Some(SessionState {
             branch,
             alpha,
-            q: sol.q,
+            q: sol_q,
             elbow,
             world_version: world.version(),
-            elapsed: 0.0,
         });
         Ok(Solution {
             outcome: Outcome::Ok,
-            q: Some(sol.q),
+            q: Some(sol_q),
             alpha: Some(alpha),
             branch: Some(branch),
             diagnostics: diag,
