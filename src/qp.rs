@@ -801,6 +801,9 @@ impl ElbowQp {
     /// infeasibility is an outcome ([`QpStatus`]), not an error.
     pub fn solve(&mut self, problem: &ElbowProblem<'_>) -> Result<QpSolution, QpError> {
         problem.validate(&self.settings)?;
+        if problem.margins.is_empty() && problem.clearances.is_empty() {
+            return Ok(unconstrained_elbow(&self.settings, problem));
+        }
         let n0 = self.layout.delta_nnz();
         self.layout.fill(
             &self.settings,
@@ -839,6 +842,39 @@ pub fn solve_elbow_qp(
     let mut solver = build_solver(&p, &q, &a, &b, settings.solver)?;
     solver.solve();
     Ok(elbow_solution(settings, problem, &solver))
+}
+
+/// The elbow QP when no margin or clearance row is present: the epigraphs decouple (each sits
+/// at `min(cap, w/(2ε))`) and δ minimises a convex quadratic on an interval, so the exact
+/// optimum is the clamped stationary point. Clarabel would return the same point to its
+/// tolerance (tested), at about a hundred times the cost; its per-solve timers alone dominate a
+/// 1 kHz step.
+fn unconstrained_elbow(settings: &QpSettings, p: &ElbowProblem<'_>) -> QpSolution {
+    let s = settings;
+    let hi = p.delta_hi.min(p.rate).min(p.delta_0 + p.trust_radius);
+    let lo = p.delta_lo.max(-p.rate).max(p.delta_0 - p.trust_radius);
+    if lo > hi {
+        return QpSolution {
+            delta: Real::NAN,
+            margin: Real::NAN,
+            clearance: Real::NAN,
+            objective: Real::NAN,
+            iterations: 0,
+            status: QpStatus::PrimalInfeasible,
+        };
+    }
+    let eps = s.regularisation;
+    let delta = (s.w_pref * p.delta_pref / (s.w_smooth + s.w_pref + eps)).clamp(lo, hi);
+    let margin = p.margin_cap.min(s.w_margin / (2.0 * eps));
+    let clearance = p.clearance_cap.min(s.w_clearance / (2.0 * eps));
+    QpSolution {
+        delta,
+        margin,
+        clearance,
+        objective: p.objective(settings, delta, margin, clearance),
+        iterations: 0,
+        status: QpStatus::Solved,
+    }
 }
 
 fn elbow_solution(
@@ -1398,6 +1434,49 @@ mod tests {
                 let sol = qp.solve(&p).unwrap();
                 check_against_brute_force(&s, &p, &sol);
             }
+        }
+    }
+
+    #[test]
+    fn elbow_without_rows_is_solved_in_closed_form_as_clarabel_would() {
+        let settings = QpSettings::default();
+        let mut ws = ElbowQp::new(settings).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(77);
+        use rand::{RngExt, SeedableRng};
+        for _ in 0..200 {
+            let lo = rng.random_range(-1.0..0.5);
+            let problem = ElbowProblem {
+                delta_lo: lo,
+                delta_hi: lo + rng.random_range(0.0..1.0),
+                rate: rng.random_range(0.0..1.0),
+                delta_0: rng.random_range(-0.5..0.5),
+                trust_radius: rng.random_range(0.0..1.0),
+                delta_pref: rng.random_range(-2.0..2.0),
+                margins: &[],
+                clearances: &[],
+                d_min: 0.02,
+                margin_cap: 0.5,
+                clearance_cap: 0.2,
+            };
+            let fast = ws.solve(&problem).unwrap();
+            let reference = solve_elbow_qp(&settings, &problem).unwrap();
+            assert_eq!(fast.iterations, 0);
+            if reference.status.is_infeasible() {
+                assert!(fast.status.is_infeasible());
+                continue;
+            }
+            assert!(fast.status.has_solution() && reference.status.has_solution());
+            // Clarabel stops at a duality gap of 1e-8, which leaves δ ~1e-6 from the exact
+            // optimum on this flat objective; the objective values agree far tighter.
+            assert!(
+                (fast.delta - reference.delta).abs() < 1e-5,
+                "{fast:?} vs {reference:?}"
+            );
+            assert!((fast.objective - reference.objective).abs() < 1e-7);
+            assert!(
+                fast.objective <= reference.objective + 1e-12,
+                "closed form is optimal"
+            );
         }
     }
 

@@ -44,7 +44,7 @@ fn bucket(need: usize, cap: usize) -> usize {
 
 /// The QP answer is re-linearised only while it moves by more than this (radians): exactness
 /// comes from the check after the QP, the linearisation only steers the choice.
-pub const RELINEARISE_TOL: Real = 1e-3;
+pub const RELINEARISE_TOL: Real = 0.02;
 
 /// Spacing of the elbow angles tried when a session starts without state, radians.
 pub const START_SAMPLE_STEP: Real = PI / 36.0;
@@ -365,6 +365,25 @@ pub struct Command {
     pub dt: Real,
     /// A preferred elbow angle (radians), pulled towards with `qp.w_pref`.
     pub preferred_alpha: Option<Real>,
+}
+
+/// Removes the rows that never fall below another row over `[−reach, reach]` around the
+/// linearisation point: only the lower envelope reaches the epigraph (and a dominated clearance
+/// row's `≥ d_min` is implied by the row below it), so the QP keeps its optimum with fewer rows.
+/// Linear rows compare at the two ends; ties keep the first.
+fn prune_dominated(rows: &mut Vec<LinearRow>, reach: Real) {
+    let ends = |r: &LinearRow| (r.value - r.slope * reach, r.value + r.slope * reach);
+    let mut keep: SmallVec<[bool; 64]> = SmallVec::new();
+    for (i, row) in rows.iter().enumerate() {
+        let (a, b) = ends(row);
+        let dominated = rows.iter().enumerate().any(|(k, r)| {
+            let (c, d) = ends(r);
+            k != i && c <= a && d <= b && (c < a || d < b || k < i)
+        });
+        keep.push(!dominated);
+    }
+    let mut k = keep.iter();
+    rows.retain(|_| *k.next().expect("one flag per row"));
 }
 
 fn joint_margin(lo: Real, hi: Real, q: Real) -> Real {
@@ -789,6 +808,8 @@ impl<'m> Resolver<'m> {
                 .min(self.settings.trust_radius);
             self.margin_rows(&target, a0, branch, reach);
             self.clearance_rows(world, &circle, a0, &tool, reach);
+            prune_dominated(&mut self.margins, reach);
+            prune_dominated(&mut self.clearances, reach);
             // Joint speeds, linearised: |q_j(δ) − q_prev,j| ≤ v_j·span gives an interval of δ
             // per joint; their intersection bounds the QP (the exact check follows).
             let (mut vlo, mut vhi) = (lo, hi);
