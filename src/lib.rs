@@ -7,4 +7,5 @@ pub mod math;
 pub mod qp;
 pub mod redundancy;
 pub mod robot;
+pub mod service;
 pub mod world;

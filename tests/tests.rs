@@ -4,10 +4,12 @@
 //! - `ik_round_trip`: FK∘IK on every branch, for the presets and random SRS arms (proptest).
 //! - `singularities`: the neighbourhoods of every singularity give finite, flagged answers.
 //! - `cli`: the batch command line end to end.
+//! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0` (issue 5).
 
 mod util;
 
 mod cli;
 mod fk_reference;
 mod ik_round_trip;
+mod service;
 mod singularities;

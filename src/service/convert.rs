@@ -1,0 +1,368 @@
+//! Raw protobuf messages → validated library values (once, at the boundary), and back.
+//!
+//! Every check names the field it refused. Joint values cross the boundary in the robot's own
+//! convention and are mapped to DH angles here with the model's [`JointMap`](crate::robot::JointMap).
+
+use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+
+use super::error::Error;
+use super::pb;
+use crate::kinematics::Branch;
+use crate::math::{JointVector, Pose, Real, Vec3};
+use crate::redundancy::{
+    ArcSet, Diagnostics, MinClearance, Outcome, Plane, ResolverSettings, SessionState, Solution,
+};
+use crate::robot::ArmModel;
+use crate::world::{Link, Obstacle, ObstacleShape};
+
+/// How far a quaternion's norm may be from 1 before it is rejected (DESIGN.md §5).
+pub const QUATERNION_TOL: Real = 1e-6;
+
+/// A finite scalar.
+pub fn finite(field: &str, x: Real) -> Result<Real, Error> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(Error::invalid(field, format!("must be finite, got {x}")))
+    }
+}
+
+/// A finite vector; `None` (an unset message field) is refused.
+pub fn vec3(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
+    let v = v.ok_or_else(|| Error::invalid(field, "is required"))?;
+    Ok(Vec3::new(
+        finite(&format!("{field}.x"), v.x)?,
+        finite(&format!("{field}.y"), v.y)?,
+        finite(&format!("{field}.z"), v.z)?,
+    ))
+}
+
+/// A pose with a unit quaternion (normalised within [`QUATERNION_TOL`], refused beyond).
+pub fn pose(field: &str, p: Option<&pb::Pose>) -> Result<Pose, Error> {
+    let p = p.ok_or_else(|| Error::invalid(field, "is required"))?;
+    let t = vec3(&format!("{field}.translation"), p.translation.as_ref())?;
+    let rf = format!("{field}.rotation");
+    let r = p
+        .rotation
+        .as_ref()
+        .ok_or_else(|| Error::invalid(&rf, "is required"))?;
+    for (c, x) in [("x", r.x), ("y", r.y), ("z", r.z), ("w", r.w)] {
+        finite(&format!("{rf}.{c}"), x)?;
+    }
+    let q = Quaternion::new(r.w, r.x, r.y, r.z);
+    let n = q.norm();
+    if (n - 1.0).abs() > QUATERNION_TOL {
+        return Err(Error::invalid(
+            rf,
+            format!("quaternion (x, y, z, w) must be unit to within {QUATERNION_TOL}, norm is {n}"),
+        ));
+    }
+    Ok(Pose::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::new_normalize(q),
+    ))
+}
+
+/// Seven finite joint values in the robot's convention → DH angles.
+pub fn joints(field: &str, model: &ArmModel, q: &[Real]) -> Result<JointVector, Error> {
+    if q.len() != 7 {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "needs 7 joint values for robot {:?}, got {}",
+                model.name(),
+                q.len()
+            ),
+        ));
+    }
+    for (i, x) in q.iter().enumerate() {
+        finite(&format!("{field}[{i}]"), *x)?;
+    }
+    Ok(model.joint_map().to_dh(&JointVector::from_column_slice(q)))
+}
+
+/// DH angles → the robot's convention, as a list.
+pub fn joints_out(model: &ArmModel, q_dh: &JointVector) -> Vec<Real> {
+    model.joint_map().from_dh(q_dh).iter().copied().collect()
+}
+
+/// A library pose as a message.
+pub fn pose_out(p: &Pose) -> pb::Pose {
+    let t = p.translation.vector;
+    let q = p.rotation.coords; // (x, y, z, w)
+    pb::Pose {
+        translation: Some(vec3_out(&t)),
+        rotation: Some(pb::Quaternion {
+            x: q[0],
+            y: q[1],
+            z: q[2],
+            w: q[3],
+        }),
+    }
+}
+
+/// A vector as a message.
+pub fn vec3_out(v: &Vec3) -> pb::Vec3 {
+    pb::Vec3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+/// A branch number 0..7.
+pub fn branch(field: &str, b: u32) -> Result<Branch, Error> {
+    u8::try_from(b)
+        .ok()
+        .and_then(Branch::new)
+        .ok_or_else(|| Error::invalid(field, format!("branch must be in 0..=7, got {b}")))
+}
+
+/// Request options over the server's default settings, validated.
+pub fn settings(
+    defaults: &ResolverSettings,
+    options: Option<&pb::ResolverOptions>,
+) -> Result<ResolverSettings, Error> {
+    let mut s = defaults.clone();
+    if let Some(o) = options {
+        if let Some(d) = o.safety_distance {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(Error::invalid(
+                    "options.safety_distance",
+                    format!("must be finite and >= 0 m, got {d}"),
+                ));
+            }
+            s.safety_distance = d;
+        }
+        if let Some(r) = o.alpha_rate {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(Error::invalid(
+                    "options.alpha_rate",
+                    format!("must be finite and > 0 rad/s, got {r}"),
+                ));
+            }
+            s.alpha_rate = r;
+        }
+    }
+    s.validate()
+        .map_err(|e| Error::invalid("options", e.to_string()))?;
+    Ok(s)
+}
+
+/// A world-frame plane.
+pub fn plane(field: &str, p: &pb::Plane) -> Result<Plane, Error> {
+    let n = vec3(&format!("{field}.normal"), p.normal.as_ref())?;
+    let d = finite(&format!("{field}.offset"), p.offset)?;
+    let len = n.norm();
+    if len < 1e-9 {
+        return Err(Error::invalid(
+            format!("{field}.normal"),
+            "must be non-zero",
+        ));
+    }
+    Plane::new(n / len, d).map_err(|e| Error::invalid(field, e.to_string()))
+}
+
+/// An obstacle (shape checks beyond finiteness are the scene's, reported on insertion).
+pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
+    use pb::obstacle::Shape;
+    let pose = pose(
+        &format!("{field}.world_from_shape"),
+        o.world_from_shape.as_ref(),
+    )?;
+    let positive = |f: &str, x: Real| -> Result<Real, Error> {
+        if x.is_finite() && x > 0.0 {
+            Ok(x)
+        } else {
+            Err(Error::invalid(
+                format!("{field}.{f}"),
+                format!("must be finite and > 0 m, got {x}"),
+            ))
+        }
+    };
+    let shape = match o.shape.as_ref() {
+        None => return Err(Error::invalid(format!("{field}.shape"), "is required")),
+        Some(Shape::Cuboid(c)) => {
+            let h = vec3(
+                &format!("{field}.cuboid.half_extents"),
+                c.half_extents.as_ref(),
+            )?;
+            for (c, x) in ["x", "y", "z"].iter().zip(h.iter()) {
+                positive(&format!("cuboid.half_extents.{c}"), *x)?;
+            }
+            ObstacleShape::Cuboid { half_extents: h }
+        }
+        Some(Shape::Ball(b)) => ObstacleShape::Ball {
+            radius: positive("ball.radius", b.radius)?,
+        },
+        Some(Shape::Capsule(c)) => {
+            if !(c.half_height.is_finite() && c.half_height >= 0.0) {
+                return Err(Error::invalid(
+                    format!("{field}.capsule.half_height"),
+                    format!("must be finite and >= 0 m, got {}", c.half_height),
+                ));
+            }
+            ObstacleShape::Capsule {
+                half_height: c.half_height,
+                radius: positive("capsule.radius", c.radius)?,
+            }
+        }
+        Some(Shape::Cylinder(c)) => ObstacleShape::Cylinder {
+            half_height: positive("cylinder.half_height", c.half_height)?,
+            radius: positive("cylinder.radius", c.radius)?,
+        },
+        Some(Shape::ConvexHull(h)) => {
+            let points = h
+                .points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| vec3(&format!("{field}.convex_hull.points[{i}]"), Some(p)))
+                .collect::<Result<Vec<_>, _>>()?;
+            if points.len() < 4 {
+                return Err(Error::invalid(
+                    format!("{field}.convex_hull.points"),
+                    format!("needs at least 4 points, got {}", points.len()),
+                ));
+            }
+            ObstacleShape::ConvexHull { points }
+        }
+        Some(Shape::HalfSpace(h)) => {
+            let n = vec3(&format!("{field}.half_space.normal"), h.normal.as_ref())?;
+            if n.norm() < 1e-9 {
+                return Err(Error::invalid(
+                    format!("{field}.half_space.normal"),
+                    "must be non-zero",
+                ));
+            }
+            ObstacleShape::HalfSpace { normal: n }
+        }
+    };
+    Ok(Obstacle::new(o.name.clone(), shape, pose))
+}
+
+/// Arcs as messages.
+pub fn arcs_out(set: &ArcSet) -> Vec<pb::Arc> {
+    set.arcs()
+        .map(|(start, end)| pb::Arc { start, end })
+        .collect()
+}
+
+/// An outcome as the proto enum.
+pub fn outcome_out(o: Outcome) -> pb::Outcome {
+    match o {
+        Outcome::Ok => pb::Outcome::Ok,
+        Outcome::Unreachable => pb::Outcome::Unreachable,
+        Outcome::WristUnsafe => pb::Outcome::WristUnsafe,
+        Outcome::NoSafeElbow => pb::Outcome::NoSafeElbow,
+        Outcome::JointLimits => pb::Outcome::JointLimits,
+        Outcome::RateLimited => pb::Outcome::RateLimited,
+        Outcome::VelocityLimited => pb::Outcome::VelocityLimited,
+        Outcome::SolverFailed => pb::Outcome::SolverFailed,
+    }
+}
+
+/// A clearance figure as a message.
+pub fn min_clearance_out(m: &MinClearance) -> pb::MinClearance {
+    pb::MinClearance {
+        value: m.value,
+        link: match m.link {
+            Link::UpperArm => "upper_arm",
+            Link::Forearm => "forearm",
+            Link::Hand => "hand",
+        }
+        .to_owned(),
+        obstacle: u32::try_from(m.obstacle).unwrap_or(u32::MAX),
+    }
+}
+
+/// Diagnostics as a message.
+pub fn diagnostics_out(d: &Diagnostics) -> pb::Diagnostics {
+    pb::Diagnostics {
+        plane_arcs: arcs_out(&d.plane_arcs),
+        joint_arcs: arcs_out(&d.joint_arcs),
+        safe_arcs: arcs_out(&d.safe_arcs),
+        chosen_arc: d.chosen_arc.map(|(start, end)| pb::Arc { start, end }),
+        min_clearance: d.min_clearance.as_ref().map(min_clearance_out),
+        joint_margins: d.joint_margins.to_vec(),
+        qp_iterations: d.qp_iterations,
+        qp_status: d
+            .qp_status
+            .map(|s| format!("{s:?}").to_lowercase())
+            .unwrap_or_default(),
+        used_fallback: d.used_fallback,
+        world_version: d.world_version,
+    }
+}
+
+/// A solution as a message, joints in the robot's convention.
+pub fn solution_out(model: &ArmModel, s: &Solution) -> pb::Solution {
+    pb::Solution {
+        outcome: outcome_out(s.outcome) as i32,
+        q: s.q.map(|q| joints_out(model, &q)).unwrap_or_default(),
+        alpha: s.alpha,
+        branch: s.branch.map(|b| u32::from(b.index())),
+        diagnostics: Some(diagnostics_out(&s.diagnostics)),
+    }
+}
+
+/// A session state from a message (joints in the robot's convention).
+pub fn state(field: &str, model: &ArmModel, s: &pb::SessionState) -> Result<SessionState, Error> {
+    Ok(SessionState {
+        branch: branch(&format!("{field}.branch"), s.branch)?,
+        alpha: finite(&format!("{field}.alpha"), s.alpha)?,
+        q: joints(&format!("{field}.q"), model, &s.q)?,
+        elbow: vec3(&format!("{field}.elbow"), s.elbow.as_ref())?,
+        world_version: s.world_version,
+    })
+}
+
+/// A session state as a message.
+pub fn state_out(model: &ArmModel, s: &SessionState) -> pb::SessionState {
+    pb::SessionState {
+        branch: u32::from(s.branch.index()),
+        alpha: s.alpha,
+        q: joints_out(model, &s.q),
+        elbow: Some(vec3_out(&s.elbow)),
+        world_version: s.world_version,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(x: f64, y: f64, z: f64, w: f64) -> pb::Pose {
+        pb::Pose {
+            translation: Some(pb::Vec3 {
+                x: 0.1,
+                y: 0.2,
+                z: 0.3,
+            }),
+            rotation: Some(pb::Quaternion { x, y, z, w }),
+        }
+    }
+
+    #[test]
+    fn quaternion_off_unit_beyond_tolerance_is_refused_naming_the_field() {
+        let e = pose("target", Some(&p(0.0, 0.0, 0.0, 1.0 + 2e-6))).unwrap_err();
+        assert!(e.to_string().starts_with("target.rotation:"), "{e}");
+        assert!(pose("target", Some(&p(0.0, 0.0, 0.0, 1.0 + 5e-7))).is_ok());
+    }
+
+    #[test]
+    fn pose_round_trips_through_the_message() {
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        let q = pose("p", Some(&p(0.0, s, 0.0, s))).unwrap();
+        let back = pose("p", Some(&pose_out(&q))).unwrap();
+        assert!((back.to_homogeneous() - q.to_homogeneous()).norm() < 1e-12);
+        assert!((q.rotation.coords[1] - s).abs() < 1e-12, "y stays y");
+    }
+
+    #[test]
+    fn nan_and_missing_fields_are_named() {
+        let e = pose("a", Some(&p(f64::NAN, 0.0, 0.0, 1.0))).unwrap_err();
+        assert!(e.to_string().starts_with("a.rotation.x:"), "{e}");
+        let e = pose("a", None).unwrap_err();
+        assert!(e.to_string().starts_with("a:"), "{e}");
+    }
+}

@@ -1,0 +1,286 @@
+//! The gRPC service (`proto/elbowroom/v1/elbowroom.proto`): the only module that knows tonic and
+//! prost.
+//!
+//! - [`pb`]: the generated messages and stubs.
+//! - [`convert`]: validation of raw messages into library values, once, and conversions back.
+//! - [`error`]: the service [`Error`] and its one mapping onto [`tonic::Status`].
+//! - `unary`: Robots, Kinematics, Redundancy and Worlds handlers; `teleop`: the bidi stream.
+//!
+//! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
+//! in an [`ArcSwap`]: readers (every step of every session) load the current snapshot without a
+//! lock; writers clone, change and swap it under a per-world mutex, bumping its version. A
+//! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
+//! serves it, so steps take no lock either.
+
+pub mod convert;
+pub mod error;
+pub mod pb;
+mod teleop;
+mod unary;
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+
+use arc_swap::ArcSwap;
+use tokio::net::TcpListener;
+
+pub use error::Error;
+
+use crate::redundancy::ResolverSettings;
+use crate::robot::{ArmModel, Catalogue};
+use crate::world::World;
+
+/// Configured limits; a request past one is refused with `RESOURCE_EXHAUSTED`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Limits {
+    /// Concurrent teleoperation sessions.
+    pub max_sessions: usize,
+    /// Obstacles in one world.
+    pub max_obstacles_per_world: usize,
+    /// Waypoints of a PlanPath / ResolveBatch, configurations of a ForwardKinematics batch.
+    pub max_path_length: usize,
+    /// Largest encoded message, bytes (decoding and encoding).
+    pub max_message_bytes: usize,
+    /// Named worlds held by the server.
+    pub max_worlds: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_sessions: 64,
+            max_obstacles_per_world: 1024,
+            max_path_length: 100_000,
+            max_message_bytes: 16 << 20,
+            max_worlds: 1024,
+        }
+    }
+}
+
+/// Everything the service needs besides the catalogue.
+#[derive(Debug, Clone, Default)]
+pub struct ServiceConfig {
+    /// Limits.
+    pub limits: Limits,
+    /// Default resolver settings; requests override `safety_distance` and `alpha_rate`.
+    pub resolver: ResolverSettings,
+}
+
+/// One named world: the current snapshot and a writers' lock.
+#[derive(Debug, Default)]
+pub(crate) struct WorldEntry {
+    current: ArcSwap<World>,
+    write: Mutex<()>,
+}
+
+impl WorldEntry {
+    fn new(world: World) -> Self {
+        WorldEntry {
+            current: ArcSwap::from_pointee(world),
+            write: Mutex::new(()),
+        }
+    }
+
+    /// The current snapshot (lock-free).
+    pub(crate) fn load(&self) -> Arc<World> {
+        self.current.load_full()
+    }
+
+    /// Applies `change` to a copy of the current world and publishes it; the world is unchanged
+    /// when `change` fails.
+    pub(crate) fn update<T>(
+        &self,
+        change: impl FnOnce(&mut World) -> Result<T, Error>,
+    ) -> Result<(T, Arc<World>), Error> {
+        let _guard = self.write.lock().unwrap_or_else(|p| p.into_inner());
+        let mut w = World::clone(&self.current.load());
+        let t = change(&mut w)?;
+        let w = Arc::new(w);
+        self.current.store(w.clone());
+        Ok((t, w))
+    }
+}
+
+/// Shared state of the handlers.
+#[derive(Debug)]
+pub(crate) struct State {
+    pub(crate) catalogue: Arc<Catalogue>,
+    pub(crate) config: ServiceConfig,
+    worlds: RwLock<HashMap<String, Arc<WorldEntry>>>,
+    sessions: AtomicUsize,
+    /// The empty world used when a request names none.
+    empty: Arc<World>,
+    /// Turns `true` when the server begins to shut down; sessions end their streams on it.
+    pub(crate) shutting_down: tokio::sync::watch::Sender<bool>,
+}
+
+impl State {
+    pub(crate) fn robot(&self, name: &str) -> Result<&ArmModel, Error> {
+        self.catalogue.get(name).map_err(|_| Error::NotFound {
+            kind: "robot",
+            name: name.to_owned(),
+            hint: "Robots.ListRobots lists the catalogue",
+        })
+    }
+
+    pub(crate) fn world_entry(&self, name: &str) -> Result<Arc<WorldEntry>, Error> {
+        self.worlds
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(name)
+            .cloned()
+            .ok_or_else(|| Error::NotFound {
+                kind: "world",
+                name: name.to_owned(),
+                hint: "create it with Worlds.PutWorld",
+            })
+    }
+
+    /// The snapshot of world `name`, or the empty world for `""`.
+    pub(crate) fn world(&self, name: &str) -> Result<Arc<World>, Error> {
+        if name.is_empty() {
+            Ok(self.empty.clone())
+        } else {
+            Ok(self.world_entry(name)?.load())
+        }
+    }
+
+    /// Claims a session slot, released when the guard drops.
+    pub(crate) fn claim_session(self: &Arc<Self>) -> Result<SessionSlot, Error> {
+        let max = self.config.limits.max_sessions;
+        let r = self
+            .sessions
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < max).then_some(n + 1)
+            });
+        match r {
+            Ok(_) => Ok(SessionSlot(self.clone())),
+            Err(n) => Err(Error::ResourceExhausted {
+                limit: "sessions",
+                max,
+                requested: n + 1,
+            }),
+        }
+    }
+
+    /// Refuses a count past a limit.
+    pub(crate) fn check_limit(
+        &self,
+        limit: &'static str,
+        max: usize,
+        requested: usize,
+    ) -> Result<(), Error> {
+        if requested > max {
+            Err(Error::ResourceExhausted {
+                limit,
+                max,
+                requested,
+            })
+        } else {
+            Ok(())
+        }
+    }
+}
+
+/// A claimed session slot; dropping it frees the slot.
+#[derive(Debug)]
+pub(crate) struct SessionSlot(Arc<State>);
+
+impl Drop for SessionSlot {
+    fn drop(&mut self) {
+        self.0.sessions.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// The elbowroom gRPC service: catalogue, worlds and sessions of one server.
+#[derive(Debug, Clone)]
+pub struct Service {
+    state: Arc<State>,
+}
+
+impl Service {
+    /// A service over `catalogue` with `config`.
+    pub fn new(catalogue: Catalogue, config: ServiceConfig) -> Self {
+        Service {
+            state: Arc::new(State {
+                catalogue: Arc::new(catalogue),
+                config,
+                worlds: RwLock::new(HashMap::new()),
+                sessions: AtomicUsize::new(0),
+                empty: Arc::new(World::new()),
+                shutting_down: tokio::sync::watch::Sender::new(false),
+            }),
+        }
+    }
+
+    /// Open teleoperation sessions right now.
+    pub fn sessions(&self) -> usize {
+        self.state.sessions.load(Ordering::Acquire)
+    }
+
+    /// Serves every API service plus gRPC health and reflection on `listener` until `shutdown`
+    /// completes, then drains: unary calls finish, each teleoperation session finishes the
+    /// command in hand and ends its stream, and the call returns.
+    ///
+    /// # Errors
+    /// A transport error of the server, or a bad reflection descriptor set.
+    pub async fn serve(
+        self,
+        listener: TcpListener,
+        shutdown: impl Future<Output = ()> + Send,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        let max = self.state.config.limits.max_message_bytes;
+        let (reporter, health) = tonic_health::server::health_reporter();
+        reporter
+            .set_serving::<pb::robots_server::RobotsServer<unary::Handlers>>()
+            .await;
+        reporter
+            .set_serving::<pb::kinematics_server::KinematicsServer<unary::Handlers>>()
+            .await;
+        reporter
+            .set_serving::<pb::redundancy_server::RedundancyServer<unary::Handlers>>()
+            .await;
+        reporter
+            .set_serving::<pb::worlds_server::WorldsServer<unary::Handlers>>()
+            .await;
+        reporter
+            .set_serving::<pb::teleop_server::TeleopServer<teleop::TeleopHandler>>()
+            .await;
+        let reflection = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1()?;
+        let h = unary::Handlers(self.state.clone());
+        let t = teleop::TeleopHandler(self.state.clone());
+        macro_rules! limited {
+            ($s:expr) => {
+                $s.max_decoding_message_size(max)
+                    .max_encoding_message_size(max)
+            };
+        }
+        tonic::transport::Server::builder()
+            .add_service(health)
+            .add_service(reflection)
+            .add_service(limited!(pb::robots_server::RobotsServer::new(h.clone())))
+            .add_service(limited!(pb::kinematics_server::KinematicsServer::new(
+                h.clone()
+            )))
+            .add_service(limited!(pb::redundancy_server::RedundancyServer::new(
+                h.clone()
+            )))
+            .add_service(limited!(pb::worlds_server::WorldsServer::new(h)))
+            .add_service(limited!(pb::teleop_server::TeleopServer::new(t)))
+            .serve_with_incoming_shutdown(
+                tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
+                async move {
+                    shutdown.await;
+                    tracing::info!("shutting down: draining calls and sessions");
+                    self.state.shutting_down.send_replace(true);
+                },
+            )
+            .await?;
+        Ok(())
+    }
+}

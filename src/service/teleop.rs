@@ -1,0 +1,273 @@
+//! The Teleoperate bidi stream: one session per stream, owning its resolver.
+//!
+//! Commands are handled one at a time by the task that owns the session, so solutions leave in
+//! command order, exactly one per command. A malformed command is answered with
+//! `OUTCOME_INVALID_COMMAND` and leaves the session state untouched. When the client goes away
+//! (its stream ends or errors, or the response channel closes) the task ends and frees the slot.
+
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Translation3, UnitQuaternion};
+use tokio::sync::mpsc;
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+use super::convert as cv;
+use super::error::Error;
+use super::pb;
+use super::unary::{apply_update, positive_dt};
+use super::{SessionSlot, State, WorldEntry};
+use crate::kinematics::forward_kinematics;
+use crate::math::Pose;
+use crate::redundancy::{Command, Resolver, ResolverSettings};
+use crate::world::World;
+
+/// The Teleop service.
+#[derive(Debug, Clone)]
+pub(crate) struct TeleopHandler(pub(crate) Arc<State>);
+
+type Out = Result<pb::TeleopResponse, Status>;
+
+/// A validated session start.
+struct Start {
+    robot: String,
+    world_name: String,
+    world: Arc<WorldEntry>,
+    settings: ResolverSettings,
+    seed: Option<crate::math::JointVector>,
+}
+
+fn validate_start(state: &State, s: &pb::SessionStart) -> Result<Start, Error> {
+    let m = state.robot(&s.robot)?;
+    let world = if s.world.is_empty() {
+        Arc::new(WorldEntry::new(World::new()))
+    } else {
+        state.world_entry(&s.world)?
+    };
+    let settings = cv::settings(&state.config.resolver, s.options.as_ref())?;
+    let seed = if s.seed.is_empty() {
+        None
+    } else {
+        Some(cv::joints("start.seed", m, &s.seed)?)
+    };
+    Ok(Start {
+        robot: s.robot.clone(),
+        world_name: s.world.clone(),
+        world,
+        settings,
+        seed,
+    })
+}
+
+#[tonic::async_trait]
+impl pb::teleop_server::Teleop for TeleopHandler {
+    type TeleoperateStream = Pin<Box<dyn Stream<Item = Out> + Send + 'static>>;
+
+    async fn teleoperate(
+        &self,
+        request: Request<Streaming<pb::TeleopRequest>>,
+    ) -> Result<Response<Self::TeleoperateStream>, Status> {
+        let peer = request
+            .remote_addr()
+            .map(|a| a.to_string())
+            .unwrap_or_else(|| "in-process".into());
+        let mut inbound = request.into_inner();
+        let first = inbound
+            .message()
+            .await?
+            .ok_or_else(|| Error::invalid("start", "stream ended before the start message"))?;
+        let Some(pb::teleop_request::Msg::Start(start)) = first.msg else {
+            return Err(Error::invalid("start", "the first message must be `start`").into());
+        };
+        let start = validate_start(&self.0, &start)?;
+        let slot = self.0.claim_session()?;
+        let (tx, rx) = mpsc::channel(64);
+        let state = self.0.clone();
+        tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+/// The twist integration documented on `Twist` in the proto: base-frame linear and angular
+/// velocity, angular about the flange origin.
+fn integrate_twist(current: &Pose, t: &pb::Twist, dt: f64) -> Result<Pose, Error> {
+    let v = cv::vec3("command.twist.linear", t.linear.as_ref())?;
+    let w = cv::vec3("command.twist.angular", t.angular.as_ref())?;
+    let rotation = UnitQuaternion::from_scaled_axis(w * dt) * current.rotation;
+    let translation = Translation3::from(current.translation.vector + v * dt);
+    Ok(Pose::from_parts(translation, rotation))
+}
+
+async fn run_session(
+    state: Arc<State>,
+    start: Start,
+    mut inbound: Streaming<pb::TeleopRequest>,
+    tx: mpsc::Sender<Out>,
+    slot: SessionSlot,
+    peer: String,
+) {
+    let began = Instant::now();
+    let catalogue = state.catalogue.clone();
+    let model = catalogue
+        .get(&start.robot)
+        .expect("the robot was looked up when the session started");
+    let max_obstacles = state.config.limits.max_obstacles_per_world;
+    let mut resolver = match Resolver::new(model, start.settings.clone()) {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = tx.send(Err(Error::Internal(e.to_string()).into())).await;
+            return;
+        }
+    };
+    let mut target: Option<Pose> = None;
+    if let Some(q) = &start.seed {
+        resolver.seed(q, start.world.load().version());
+        target = Some(forward_kinematics(model, q));
+    }
+    tracing::info!(robot = %start.robot, world = %start.world_name, %peer, "session start");
+    let (mut commands, mut invalid) = (0u64, 0u64);
+    let mut stop = state.shutting_down.subscribe();
+    let end_reason = loop {
+        let msg = tokio::select! {
+            m = inbound.message() => m,
+            () = tx.closed() => break "client gone",
+            _ = stop.wait_for(|s| *s) => break "server shutdown",
+        };
+        let msg = match msg {
+            Ok(Some(m)) => m,
+            Ok(None) => break "client closed",
+            Err(_) => break "client error",
+        };
+        let reply = match msg.msg {
+            Some(pb::teleop_request::Msg::Command(c)) => {
+                commands += 1;
+                let world = start.world.load();
+                let sol = match step(&mut resolver, &world, &mut target, &c) {
+                    Ok((s, pose)) => pb::TeleopSolution {
+                        seq: c.seq,
+                        solution: Some(cv::solution_out(model, &s)),
+                        error: String::new(),
+                        base_from_flange: Some(cv::pose_out(&pose)),
+                    },
+                    Err(e) => {
+                        invalid += 1;
+                        pb::TeleopSolution {
+                            seq: c.seq,
+                            solution: Some(pb::Solution {
+                                outcome: pb::Outcome::InvalidCommand as i32,
+                                diagnostics: Some(pb::Diagnostics {
+                                    world_version: world.version(),
+                                    ..Default::default()
+                                }),
+                                ..Default::default()
+                            }),
+                            error: e.to_string(),
+                            base_from_flange: None,
+                        }
+                    }
+                };
+                pb::teleop_response::Msg::Solution(sol)
+            }
+            Some(pb::teleop_request::Msg::WorldUpdate(u)) => {
+                let applied = start
+                    .world
+                    .update(|w| apply_update(w, &u, max_obstacles, "world_update."));
+                pb::teleop_response::Msg::WorldApplied(match applied {
+                    Ok(((), w)) => pb::WorldApplied {
+                        version: w.version(),
+                        error: String::new(),
+                    },
+                    Err(e) => pb::WorldApplied {
+                        version: 0,
+                        error: e.to_string(),
+                    },
+                })
+            }
+            Some(pb::teleop_request::Msg::Start(_)) => {
+                // Answered like a bad command so the client can match it, but no seq exists.
+                invalid += 1;
+                pb::teleop_response::Msg::Solution(pb::TeleopSolution {
+                    seq: 0,
+                    solution: Some(pb::Solution {
+                        outcome: pb::Outcome::InvalidCommand as i32,
+                        ..Default::default()
+                    }),
+                    error: "start: the session has already started".into(),
+                    base_from_flange: None,
+                })
+            }
+            None => {
+                invalid += 1;
+                pb::teleop_response::Msg::Solution(pb::TeleopSolution {
+                    seq: 0,
+                    solution: Some(pb::Solution {
+                        outcome: pb::Outcome::InvalidCommand as i32,
+                        ..Default::default()
+                    }),
+                    error: "msg: is required".into(),
+                    base_from_flange: None,
+                })
+            }
+        };
+        if tx
+            .send(Ok(pb::TeleopResponse { msg: Some(reply) }))
+            .await
+            .is_err()
+        {
+            break "client gone";
+        }
+    };
+    drop(slot);
+    tracing::info!(
+        robot = %start.robot,
+        %peer,
+        commands,
+        invalid,
+        secs = began.elapsed().as_secs_f64(),
+        reason = end_reason,
+        "session end"
+    );
+}
+
+/// Validates and resolves one command; the target pose is only advanced when it is valid.
+fn step(
+    resolver: &mut Resolver<'_>,
+    world: &World,
+    target: &mut Option<Pose>,
+    c: &pb::TeleopCommand,
+) -> Result<(crate::redundancy::Solution, Pose), Error> {
+    use pb::teleop_command::Target;
+    let dt = positive_dt("command.dt", c.dt)?;
+    let preferred_alpha = c
+        .preferred_alpha
+        .map(|a| cv::finite("command.preferred_alpha", a))
+        .transpose()?;
+    let pose = match c.target.as_ref() {
+        None => return Err(Error::invalid("command.target", "is required")),
+        Some(Target::BaseFromFlange(p)) => cv::pose("command.base_from_flange", Some(p))?,
+        Some(Target::Twist(t)) => {
+            let current = target.as_ref().ok_or_else(|| {
+                Error::invalid(
+                    "command.twist",
+                    "needs a current pose: send a pose first or seed the session",
+                )
+            })?;
+            integrate_twist(current, t, dt)?
+        }
+    };
+    let s = resolver
+        .step(
+            world,
+            &Command {
+                base_from_flange: pose,
+                dt,
+                preferred_alpha,
+            },
+        )
+        .map_err(|e| Error::invalid("command", e.to_string()))?;
+    *target = Some(pose);
+    Ok((s, pose))
+}

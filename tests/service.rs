@@ -1,0 +1,929 @@
+//! The gRPC service end to end: a real tonic client against a server on `127.0.0.1:0`, shut
+//! down with a oneshot (STYLE.md: never fixed ports).
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use elbowroom::robot::Catalogue;
+use elbowroom::service::pb;
+use elbowroom::service::pb::kinematics_client::KinematicsClient;
+use elbowroom::service::pb::redundancy_client::RedundancyClient;
+use elbowroom::service::pb::robots_client::RobotsClient;
+use elbowroom::service::pb::teleop_client::TeleopClient;
+use elbowroom::service::pb::worlds_client::WorldsClient;
+use elbowroom::service::{Limits, Service, ServiceConfig};
+use tokio::sync::{mpsc, oneshot};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::Code;
+use tonic::transport::Channel;
+
+/// A server on an ephemeral port; dropping it shuts the server down.
+struct TestServer {
+    addr: SocketAddr,
+    service: Service,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl TestServer {
+    async fn start(limits: Limits) -> TestServer {
+        let service = Service::new(
+            Catalogue::builtin(),
+            ServiceConfig {
+                limits,
+                ..ServiceConfig::default()
+            },
+        );
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (stop, rx) = oneshot::channel();
+        let s = service.clone();
+        let task = tokio::spawn(async move {
+            s.serve(listener, async {
+                let _ = rx.await;
+            })
+            .await
+            .expect("server runs until stopped");
+        });
+        TestServer {
+            addr,
+            service,
+            stop: Some(stop),
+            task: Some(task),
+        }
+    }
+
+    async fn channel(&self) -> Channel {
+        Channel::from_shared(format!("http://{}", self.addr))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap()
+    }
+
+    async fn stop(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        tokio::time::timeout(Duration::from_secs(10), self.task.take().unwrap())
+            .await
+            .expect("graceful shutdown within 10 s")
+            .unwrap();
+    }
+}
+
+impl Drop for TestServer {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+    }
+}
+
+/// A configuration of the `paper` arm well inside its limits, away from singularities.
+const Q: [f64; 7] = [0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3];
+
+fn joints(q: &[f64]) -> pb::Joints {
+    pb::Joints { q: q.to_vec() }
+}
+
+async fn fk(ch: &Channel, robot: &str, q: &[f64]) -> pb::FkResult {
+    KinematicsClient::new(ch.clone())
+        .forward_kinematics(pb::ForwardKinematicsRequest {
+            robot: robot.into(),
+            configurations: vec![joints(q)],
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .results
+        .remove(0)
+}
+
+fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| elbowroom::math::angle_diff(*x, *y).abs())
+        .fold(0.0, f64::max)
+}
+
+fn shifted(p: &pb::Pose, dx: f64) -> pb::Pose {
+    let mut p = p.clone();
+    p.translation.as_mut().unwrap().x += dx;
+    p
+}
+
+#[tokio::test]
+async fn robots_list_and_describe_and_unknown_is_not_found() {
+    let srv = TestServer::start(Limits::default()).await;
+    let mut c = RobotsClient::new(srv.channel().await);
+    let list = c
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    let names: Vec<_> = list.robots.iter().map(|r| r.name.as_str()).collect();
+    assert!(names.contains(&"paper"), "{names:?}");
+    let paper = c
+        .describe_robot(pb::DescribeRobotRequest {
+            robot: "paper".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(paper.dh.len(), 7);
+    assert_eq!(paper.lower_limits.len(), 7);
+    assert!((paper.d_se - 0.328).abs() < 1e-12, "d_se = {}", paper.d_se);
+    assert!(paper.reference.is_some());
+    let e = c
+        .describe_robot(pb::DescribeRobotRequest {
+            robot: "nope".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    assert!(e.message().contains("nope"), "{}", e.message());
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn fk_ik_round_trip_elbow_angle_and_jacobian() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let f = fk(&ch, "paper", &Q).await;
+    let mut k = KinematicsClient::new(ch.clone());
+    let ik = k
+        .inverse_kinematics(pb::InverseKinematicsRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange.clone(),
+            alpha: f.alpha,
+            branch: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(ik.reachable);
+    assert_eq!(ik.solutions.len(), 8);
+    let same = ik
+        .solutions
+        .iter()
+        .find(|s| s.branch == f.branch)
+        .expect("the configuration's own branch");
+    // Tolerance: closed-form IK round trip, 1e-9 rad.
+    assert!(max_diff(&same.q, &Q) < 1e-9, "{:?} vs {Q:?}", same.q);
+    let one = k
+        .inverse_kinematics(pb::InverseKinematicsRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange.clone(),
+            alpha: f.alpha,
+            branch: Some(f.branch),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(one.solutions.len(), 1);
+    let far = k
+        .inverse_kinematics(pb::InverseKinematicsRequest {
+            robot: "paper".into(),
+            base_from_flange: Some(shifted(f.base_from_flange.as_ref().unwrap(), 5.0)),
+            alpha: 0.0,
+            branch: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!far.reachable && far.solutions.is_empty() && !far.reason.is_empty());
+
+    let a = k
+        .elbow_angle(pb::ElbowAngleRequest {
+            robot: "paper".into(),
+            q: Q.to_vec(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!((a.alpha - f.alpha).abs() < 1e-12);
+    let j = k
+        .jacobian(pb::JacobianRequest {
+            robot: "paper".into(),
+            q: Q.to_vec(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(j.rows.len(), 49);
+    assert!(j.condition_number.is_finite() && j.condition_number >= 1.0);
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn malformed_requests_are_invalid_argument_naming_the_field() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let f = fk(&ch, "paper", &Q).await;
+    let mut k = KinematicsClient::new(ch.clone());
+    let mut off_unit = f.base_from_flange.clone().unwrap();
+    off_unit.rotation.as_mut().unwrap().w += 1e-3;
+    let cases: Vec<(pb::InverseKinematicsRequest, &str)> = vec![
+        (
+            pb::InverseKinematicsRequest {
+                robot: "paper".into(),
+                base_from_flange: Some(off_unit),
+                alpha: 0.0,
+                branch: None,
+            },
+            "base_from_flange.rotation",
+        ),
+        (
+            pb::InverseKinematicsRequest {
+                robot: "paper".into(),
+                base_from_flange: f.base_from_flange.clone(),
+                alpha: f64::NAN,
+                branch: None,
+            },
+            "alpha",
+        ),
+        (
+            pb::InverseKinematicsRequest {
+                robot: "paper".into(),
+                base_from_flange: None,
+                alpha: 0.0,
+                branch: None,
+            },
+            "base_from_flange",
+        ),
+        (
+            pb::InverseKinematicsRequest {
+                robot: "paper".into(),
+                base_from_flange: f.base_from_flange.clone(),
+                alpha: 0.0,
+                branch: Some(8),
+            },
+            "branch",
+        ),
+    ];
+    for (req, field) in cases {
+        let e = k.inverse_kinematics(req).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "{field}: {}", e.message());
+        assert!(e.message().starts_with(field), "{field}: {}", e.message());
+    }
+    let e = k
+        .jacobian(pb::JacobianRequest {
+            robot: "paper".into(),
+            q: vec![0.0; 6],
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("q:") && e.message().contains("7"));
+    let e = k
+        .forward_kinematics(pb::ForwardKinematicsRequest {
+            robot: "paper".into(),
+            configurations: vec![
+                joints(&Q),
+                joints(&[0.0, 0.0, f64::INFINITY, 0.0, 0.0, 0.0, 0.0]),
+            ],
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().starts_with("configurations[1].q[2]"),
+        "{}",
+        e.message()
+    );
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn safe_arcs_resolve_chain_and_batch() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let f = fk(&ch, "paper", &Q).await;
+    let mut r = RedundancyClient::new(ch.clone());
+    let arcs = r
+        .safe_arcs(pb::SafeArcsRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange.clone(),
+            world: String::new(),
+            options: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(arcs.outcome, pb::Outcome::Ok as i32);
+    assert_eq!(arcs.branches.len(), 8);
+    let own = &arcs.branches[f.branch as usize];
+    assert!(
+        own.safe_arcs.iter().any(|a| {
+            let d = (f.alpha - a.start).rem_euclid(2.0 * std::f64::consts::PI);
+            d <= a.end - a.start + 1e-9
+        }),
+        "the configuration's own α {} is inside its joint limits: {:?}",
+        f.alpha,
+        own.safe_arcs
+    );
+
+    let first = r
+        .resolve(pb::ResolveRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange.clone(),
+            dt: 0.01,
+            preferred_alpha: None,
+            state: None,
+            world: String::new(),
+            options: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let s1 = first.solution.unwrap();
+    assert_eq!(s1.outcome, pb::Outcome::Ok as i32);
+    let state = first.state.expect("a safe solution gives a state");
+    let next_pose = shifted(f.base_from_flange.as_ref().unwrap(), 0.002);
+    let second = r
+        .resolve(pb::ResolveRequest {
+            robot: "paper".into(),
+            base_from_flange: Some(next_pose.clone()),
+            dt: 0.01,
+            preferred_alpha: None,
+            state: Some(state.clone()),
+            world: String::new(),
+            options: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let s2 = second.solution.unwrap();
+    assert_eq!(s2.outcome, pb::Outcome::Ok as i32);
+    assert_eq!(s2.branch, s1.branch, "continuity keeps the branch");
+    // Rate limit: |Δα| ≤ alpha_rate·dt = 2 rad/s · 0.01 s.
+    assert!((s2.alpha.unwrap() - s1.alpha.unwrap()).abs() <= 0.02 + 1e-9);
+
+    let batch = r
+        .resolve_batch(pb::ResolveBatchRequest {
+            robot: "paper".into(),
+            commands: vec![
+                pb::PathPoint {
+                    base_from_flange: f.base_from_flange.clone(),
+                    dt: 0.01,
+                    preferred_alpha: None,
+                },
+                pb::PathPoint {
+                    base_from_flange: Some(next_pose),
+                    dt: 0.01,
+                    preferred_alpha: None,
+                },
+            ],
+            state: None,
+            world: String::new(),
+            options: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(batch.solutions.len(), 2);
+    // Same chain as the two stateless calls.
+    assert!(max_diff(&batch.solutions[1].q, &s2.q) < 1e-9);
+
+    let mut bad = state;
+    bad.q.pop();
+    let e = r
+        .resolve(pb::ResolveRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange.clone(),
+            dt: 0.01,
+            preferred_alpha: None,
+            state: Some(bad),
+            world: String::new(),
+            options: None,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("state.q"), "{}", e.message());
+    let e = r
+        .resolve(pb::ResolveRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange.clone(),
+            dt: 0.0,
+            preferred_alpha: None,
+            state: None,
+            world: "missing".into(),
+            options: None,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound, "{}", e.message());
+    srv.stop().await;
+}
+
+fn line_path(start: &pb::Pose, n: usize, step: f64) -> Vec<pb::PathPoint> {
+    (0..n)
+        .map(|i| pb::PathPoint {
+            base_from_flange: Some(shifted(start, step * i as f64)),
+            dt: 0.02,
+            preferred_alpha: None,
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn plan_path_reports_each_waypoint_and_enforces_the_length_limit() {
+    let srv = TestServer::start(Limits {
+        max_path_length: 20,
+        ..Limits::default()
+    })
+    .await;
+    let ch = srv.channel().await;
+    let f = fk(&ch, "paper", &Q).await;
+    let start = f.base_from_flange.unwrap();
+    let mut r = RedundancyClient::new(ch);
+    let mut waypoints = line_path(&start, 10, 0.002);
+    // One unreachable waypoint in the middle: an outcome, not an error.
+    waypoints[5].base_from_flange = Some(shifted(&start, 5.0));
+    let plan = r
+        .plan_path(pb::PlanPathRequest {
+            robot: "paper".into(),
+            waypoints,
+            start: Q.to_vec(),
+            world: String::new(),
+            options: None,
+            samples: 90,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(plan.waypoints.len(), 10);
+    assert_eq!(plan.waypoints[5].outcome, pb::Outcome::Unreachable as i32);
+    assert!(plan.waypoints[5].q.is_empty());
+    assert_eq!(plan.waypoints[0].outcome, pb::Outcome::Ok as i32);
+    assert_eq!(plan.waypoints[0].q.len(), 7);
+    assert_eq!(plan.branch, Some(f.branch));
+
+    let e = r
+        .plan_path(pb::PlanPathRequest {
+            robot: "paper".into(),
+            waypoints: line_path(&start, 21, 0.001),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
+    srv.stop().await;
+}
+
+fn ball(name: &str, x: f64, y: f64, z: f64, r: f64) -> pb::Obstacle {
+    pb::Obstacle {
+        name: name.into(),
+        world_from_shape: Some(pb::Pose {
+            translation: Some(pb::Vec3 { x, y, z }),
+            rotation: Some(pb::Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
+        }),
+        shape: Some(pb::obstacle::Shape::Ball(pb::obstacle::Ball { radius: r })),
+    }
+}
+
+#[tokio::test]
+async fn worlds_create_update_delete_with_versions_and_limits() {
+    let srv = TestServer::start(Limits {
+        max_obstacles_per_world: 2,
+        ..Limits::default()
+    })
+    .await;
+    let ch = srv.channel().await;
+    let mut w = WorldsClient::new(ch.clone());
+    let v1 = w
+        .put_world(pb::PutWorldRequest {
+            world: "cell".into(),
+            planes: vec![pb::Plane {
+                normal: Some(pb::Vec3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 1.0,
+                }),
+                offset: 0.0,
+            }],
+            obstacles: vec![ball("b0", 2.0, 2.0, 2.0, 0.1)],
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((v1.planes, v1.obstacles), (1, 1));
+    let v2 = w
+        .update_world(pb::UpdateWorldRequest {
+            world: "cell".into(),
+            add_obstacles: vec![ball("b1", -2.0, 2.0, 2.0, 0.1)],
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(v2.version > v1.version);
+    assert_eq!(v2.obstacles, 2);
+    let e = w
+        .update_world(pb::UpdateWorldRequest {
+            world: "cell".into(),
+            add_obstacles: vec![ball("b2", -2.0, -2.0, 2.0, 0.1)],
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted);
+    let e = w
+        .update_world(pb::UpdateWorldRequest {
+            world: "cell".into(),
+            add_obstacles: vec![ball("bad", 0.0, 0.0, 0.0, -1.0)],
+            clear_obstacles: true,
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().starts_with("add_obstacles[0].ball.radius"),
+        "{}",
+        e.message()
+    );
+    let got = w
+        .get_world(pb::GetWorldRequest {
+            world: "cell".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(got.version, v2.version, "a refused update changes nothing");
+
+    // Every solution reports the version it saw.
+    let f = fk(&ch, "paper", &Q).await;
+    let s = RedundancyClient::new(ch.clone())
+        .resolve(pb::ResolveRequest {
+            robot: "paper".into(),
+            base_from_flange: f.base_from_flange,
+            dt: 0.01,
+            world: "cell".into(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        s.solution.unwrap().diagnostics.unwrap().world_version,
+        v2.version
+    );
+
+    w.delete_world(pb::DeleteWorldRequest {
+        world: "cell".into(),
+    })
+    .await
+    .unwrap();
+    let e = w
+        .get_world(pb::GetWorldRequest {
+            world: "cell".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let e = w
+        .delete_world(pb::DeleteWorldRequest {
+            world: "cell".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn health_and_reflection_list_the_services() {
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let mut h = tonic_health::pb::health_client::HealthClient::new(ch.clone());
+    for s in ["elbowroom.v1.Robots", "elbowroom.v1.Teleop", ""] {
+        let r = h
+            .check(tonic_health::pb::HealthCheckRequest { service: s.into() })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(r.status, 1, "{s} is SERVING");
+    }
+    let mut rc = ServerReflectionClient::new(ch);
+    let mut inb = rc
+        .server_reflection_info(tokio_stream::once(
+            tonic_reflection::pb::v1::ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            },
+        ))
+        .await
+        .unwrap()
+        .into_inner();
+    let resp = inb.message().await.unwrap().unwrap();
+    let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+        panic!("list services answer expected");
+    };
+    let names: Vec<_> = list.service.iter().map(|s| s.name.as_str()).collect();
+    for want in [
+        "elbowroom.v1.Robots",
+        "elbowroom.v1.Kinematics",
+        "elbowroom.v1.Redundancy",
+        "elbowroom.v1.Worlds",
+        "elbowroom.v1.Teleop",
+        "grpc.health.v1.Health",
+    ] {
+        assert!(names.contains(&want), "{want} in {names:?}");
+    }
+    srv.stop().await;
+}
+
+/// An open teleop stream: send requests, read responses.
+struct Session {
+    tx: mpsc::Sender<pb::TeleopRequest>,
+    rx: tonic::Streaming<pb::TeleopResponse>,
+}
+
+impl Session {
+    async fn open(ch: &Channel, start: pb::SessionStart) -> Result<Session, tonic::Status> {
+        let (tx, rx) = mpsc::channel(16);
+        tx.send(pb::TeleopRequest {
+            msg: Some(pb::teleop_request::Msg::Start(start)),
+        })
+        .await
+        .unwrap();
+        let rx = TeleopClient::new(ch.clone())
+            .teleoperate(ReceiverStream::new(rx))
+            .await?
+            .into_inner();
+        Ok(Session { tx, rx })
+    }
+
+    async fn send(&self, msg: pb::teleop_request::Msg) {
+        self.tx
+            .send(pb::TeleopRequest { msg: Some(msg) })
+            .await
+            .unwrap();
+    }
+
+    async fn next(&mut self) -> pb::teleop_response::Msg {
+        tokio::time::timeout(Duration::from_secs(20), self.rx.message())
+            .await
+            .expect("a reply within 20 s")
+            .unwrap()
+            .expect("the stream stays open")
+            .msg
+            .unwrap()
+    }
+
+    async fn solution(&mut self) -> pb::TeleopSolution {
+        match self.next().await {
+            pb::teleop_response::Msg::Solution(s) => s,
+            other => panic!("solution expected, got {other:?}"),
+        }
+    }
+}
+
+fn pose_cmd(seq: u64, p: pb::Pose, dt: f64) -> pb::teleop_request::Msg {
+    pb::teleop_request::Msg::Command(pb::TeleopCommand {
+        seq,
+        target: Some(pb::teleop_command::Target::BaseFromFlange(p)),
+        dt,
+        preferred_alpha: None,
+    })
+}
+
+fn start(robot: &str, world: &str, seed: &[f64]) -> pb::SessionStart {
+    pb::SessionStart {
+        robot: robot.into(),
+        world: world.into(),
+        options: None,
+        seed: seed.to_vec(),
+    }
+}
+
+#[tokio::test]
+async fn teleop_survives_bad_commands_in_order_with_twists() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let f = fk(&ch, "paper", &Q).await;
+    let p0 = f.base_from_flange.unwrap();
+    let mut s = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
+    let mut off_unit = p0.clone();
+    off_unit.rotation.as_mut().unwrap().x += 0.01;
+    // Pipelined: all sent before any reply is read.
+    s.send(pose_cmd(1, p0.clone(), 0.01)).await;
+    s.send(pose_cmd(2, off_unit, 0.01)).await;
+    s.send(pose_cmd(3, shifted(&p0, 0.001), f64::NAN)).await;
+    s.send(pb::teleop_request::Msg::Command(pb::TeleopCommand {
+        seq: 4,
+        target: Some(pb::teleop_command::Target::Twist(pb::Twist {
+            linear: Some(pb::Vec3 {
+                x: 0.1,
+                y: 0.0,
+                z: 0.0,
+            }),
+            angular: Some(pb::Vec3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+        })),
+        dt: 0.01,
+        preferred_alpha: None,
+    }))
+    .await;
+    s.send(pb::teleop_request::Msg::Command(pb::TeleopCommand {
+        seq: 5,
+        target: None,
+        dt: 0.01,
+        preferred_alpha: None,
+    }))
+    .await;
+    s.send(pose_cmd(6, shifted(&p0, 0.002), 0.01)).await;
+    let replies = [
+        s.solution().await,
+        s.solution().await,
+        s.solution().await,
+        s.solution().await,
+        s.solution().await,
+        s.solution().await,
+    ];
+    let seqs: Vec<_> = replies.iter().map(|r| r.seq).collect();
+    assert_eq!(seqs, [1, 2, 3, 4, 5, 6], "one reply per command, in order");
+    let outcome = |i: usize| replies[i].solution.as_ref().unwrap().outcome;
+    assert_eq!(outcome(0), pb::Outcome::Ok as i32);
+    assert_eq!(outcome(1), pb::Outcome::InvalidCommand as i32);
+    assert!(
+        replies[1]
+            .error
+            .starts_with("command.base_from_flange.rotation"),
+        "{}",
+        replies[1].error
+    );
+    assert_eq!(outcome(2), pb::Outcome::InvalidCommand as i32);
+    assert!(
+        replies[2].error.starts_with("command.dt"),
+        "{}",
+        replies[2].error
+    );
+    assert_eq!(outcome(3), pb::Outcome::Ok as i32);
+    // The twist integrated the last accepted target p0 by 0.1 m/s · 0.01 s along base x.
+    let x0 = p0.translation.as_ref().unwrap().x;
+    let x4 = replies[3]
+        .base_from_flange
+        .as_ref()
+        .unwrap()
+        .translation
+        .as_ref()
+        .unwrap()
+        .x;
+    assert!((x4 - x0 - 0.001).abs() < 1e-12, "{x4} vs {x0}");
+    assert_eq!(outcome(4), pb::Outcome::InvalidCommand as i32);
+    assert_eq!(outcome(5), pb::Outcome::Ok as i32);
+    let b = |i: usize| replies[i].solution.as_ref().unwrap().branch;
+    assert_eq!(b(0), b(5), "branch continuity across bad commands");
+    drop(s);
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn teleop_world_update_mid_stream_is_seen_by_the_next_command() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let mut w = WorldsClient::new(ch.clone());
+    let v = w
+        .put_world(pb::PutWorldRequest {
+            world: "shared".into(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .version;
+    let p0 = fk(&ch, "paper", &Q).await.base_from_flange.unwrap();
+    let mut s = Session::open(&ch, start("paper", "shared", &Q))
+        .await
+        .unwrap();
+    s.send(pose_cmd(1, p0.clone(), 0.01)).await;
+    let a = s.solution().await;
+    assert_eq!(a.solution.unwrap().diagnostics.unwrap().world_version, v);
+    s.send(pb::teleop_request::Msg::WorldUpdate(
+        pb::UpdateWorldRequest {
+            world: "shared".into(),
+            add_obstacles: vec![ball("far", 3.0, 3.0, 3.0, 0.1)],
+            ..Default::default()
+        },
+    ))
+    .await;
+    let pb::teleop_response::Msg::WorldApplied(ack) = s.next().await else {
+        panic!("world_applied expected");
+    };
+    assert!(ack.error.is_empty() && ack.version > v, "{ack:?}");
+    s.send(pose_cmd(2, p0.clone(), 0.01)).await;
+    let b = s.solution().await;
+    let d = b.solution.unwrap().diagnostics.unwrap();
+    assert_eq!(d.world_version, ack.version);
+    assert!(d.min_clearance.is_some(), "the new obstacle is measured");
+    // The update went to the shared world, visible to unary calls too.
+    let got = w
+        .get_world(pb::GetWorldRequest {
+            world: "shared".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((got.version, got.obstacles), (ack.version, 1));
+    // A refused update is reported on the stream, which goes on.
+    s.send(pb::teleop_request::Msg::WorldUpdate(
+        pb::UpdateWorldRequest {
+            add_obstacles: vec![ball("bad", 0.0, 0.0, 0.0, f64::NAN)],
+            ..Default::default()
+        },
+    ))
+    .await;
+    let pb::teleop_response::Msg::WorldApplied(nack) = s.next().await else {
+        panic!("world_applied expected");
+    };
+    assert!(
+        nack.error.starts_with("world_update.add_obstacles[0]"),
+        "{nack:?}"
+    );
+    s.send(pose_cmd(3, p0, 0.01)).await;
+    assert_eq!(s.solution().await.seq, 3);
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn teleop_sessions_are_limited_and_freed_on_disconnect() {
+    let srv = TestServer::start(Limits {
+        max_sessions: 1,
+        ..Limits::default()
+    })
+    .await;
+    let ch = srv.channel().await;
+    let p0 = fk(&ch, "paper", &Q).await.base_from_flange.unwrap();
+    let mut s = Session::open(&ch, start("paper", "", &[])).await.unwrap();
+    s.send(pose_cmd(1, p0.clone(), 0.01)).await;
+    s.solution().await;
+    assert_eq!(srv.service.sessions(), 1);
+    let e = Session::open(&ch, start("paper", "", &[]))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
+    drop(s); // the client goes away
+    let t0 = std::time::Instant::now();
+    while srv.service.sessions() != 0 {
+        assert!(t0.elapsed() < Duration::from_secs(10), "session freed");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let mut again = Session::open(&ch, start("paper", "", &[])).await.unwrap();
+    again.send(pose_cmd(7, p0, 0.01)).await;
+    assert_eq!(again.solution().await.seq, 7);
+
+    // Start errors end the call with a status.
+    drop(again);
+    let e = Session::open(&ch, start("nope", "", &[]))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::NotFound);
+    let e = Session::open(&ch, start("paper", "no-world", &[]))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::NotFound);
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn teleop_two_robots_at_once() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let qi = [0.2, 0.5, 0.1, -1.0, 0.2, 0.6, 0.0];
+    let pa = fk(&ch, "paper", &Q).await.base_from_flange.unwrap();
+    let pi = fk(&ch, "iiwa14", &qi).await.base_from_flange.unwrap();
+    let mut a = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
+    let mut b = Session::open(&ch, start("iiwa14", "", &qi)).await.unwrap();
+    assert_eq!(srv.service.sessions(), 2);
+    for i in 0..5u64 {
+        a.send(pose_cmd(i, shifted(&pa, 0.001 * i as f64), 0.01))
+            .await;
+        b.send(pose_cmd(100 + i, shifted(&pi, -0.001 * i as f64), 0.01))
+            .await;
+    }
+    for i in 0..5u64 {
+        let sa = a.solution().await;
+        let sb = b.solution().await;
+        assert_eq!((sa.seq, sb.seq), (i, 100 + i));
+        assert_eq!(sa.solution.unwrap().outcome, pb::Outcome::Ok as i32);
+        assert_eq!(sb.solution.unwrap().outcome, pb::Outcome::Ok as i32);
+    }
+    srv.stop().await;
+}
