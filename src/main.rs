@@ -72,6 +72,11 @@ enum Command {
         #[arg(long, default_value_t = 360)]
         samples: usize,
     },
+    /// Start the gRPC server (built-in catalogue on 127.0.0.1:50051 unless told otherwise).
+    ///
+    /// Prints `listening on HOST:PORT` to stdout once bound; logs go to stderr (`RUST_LOG`).
+    /// SIGINT or SIGTERM shut it down gracefully.
+    Serve(ServeArgs),
     /// Reproduce an experiment: `paper` runs the paper's §IV simulation.
     Demo {
         /// Which demo (only `paper`).
@@ -81,6 +86,31 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Listen address (`host:port`; port 0 picks a free one). Default 127.0.0.1:50051.
+    #[arg(long)]
+    addr: Option<String>,
+    /// Server configuration TOML (address, robots, limits, resolver defaults, worlds).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// TOML file of extra robots (overrides the configuration's `robots`).
+    #[arg(long)]
+    robots: Option<PathBuf>,
+    /// Most concurrent teleoperation sessions.
+    #[arg(long)]
+    max_sessions: Option<usize>,
+    /// Most obstacles in one world.
+    #[arg(long)]
+    max_obstacles: Option<usize>,
+    /// Most waypoints in one PlanPath / ResolveBatch / ForwardKinematics call.
+    #[arg(long)]
+    max_path_length: Option<usize>,
+    /// Largest message, bytes.
+    #[arg(long)]
+    max_message_bytes: Option<usize>,
 }
 
 #[derive(clap::Args)]
@@ -174,6 +204,7 @@ fn run(args: Args) -> Result<(), String> {
             )
             .map_err(|e| e.to_string())
         }
+        Command::Serve(a) => serve(a),
         Command::Demo { name: _, out } => {
             for (amplitude, stem) in [(1.0, "paper"), (100.0, "paper_100mm")] {
                 let report = run_paper_demo(amplitude, 0.5)?;
@@ -187,6 +218,102 @@ fn run(args: Args) -> Result<(), String> {
             }
             Ok(())
         }
+    }
+}
+
+fn serve(a: ServeArgs) -> Result<(), String> {
+    use elbowroom::service::config::{LimitsFile, ServeFile};
+    use elbowroom::service::{Service, ServiceConfig};
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let file = match &a.config {
+        Some(p) => ServeFile::load(p)?,
+        None => ServeFile::default(),
+    };
+    let addr = a
+        .addr
+        .or(file.addr.clone())
+        .unwrap_or_else(|| "127.0.0.1:50051".into());
+    let robots = a.robots.or(file.robots.clone());
+    let cat = catalogue(robots.as_ref())?;
+    let flags = LimitsFile {
+        max_sessions: a.max_sessions,
+        max_obstacles_per_world: a.max_obstacles,
+        max_path_length: a.max_path_length,
+        max_message_bytes: a.max_message_bytes,
+        max_worlds: None,
+    };
+    let mut config = ServiceConfig {
+        limits: flags.apply(file.limits.apply(Default::default())),
+        ..ServiceConfig::default()
+    };
+    if let Some(d) = file.resolver.safety_distance {
+        config.resolver.safety_distance = d;
+    }
+    if let Some(r) = file.resolver.alpha_rate {
+        config.resolver.alpha_rate = r;
+    }
+    config
+        .resolver
+        .validate()
+        .map_err(|e| format!("[resolver]: {e}"))?;
+    let service = Service::new(cat, config);
+    for (name, path) in &file.worlds {
+        let w = load_world(path, &elbowroom::math::Vec3::zeros()).map_err(|e| e.to_string())?;
+        service
+            .put_world(name, w)
+            .map_err(|e| format!("world {name:?}: {e}"))?;
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("tokio runtime: {e}"))?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(&addr)
+            .await
+            .map_err(|e| format!("bind {addr}: {e}"))?;
+        let bound = listener.local_addr().map_err(|e| e.to_string())?;
+        {
+            use std::io::Write as _;
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "listening on {bound}").map_err(|e| e.to_string())?;
+            out.flush().map_err(|e| e.to_string())?;
+        }
+        tracing::info!(%bound, "elbowroom serving");
+        service
+            .serve(listener, shutdown_signal())
+            .await
+            .map_err(|e| format!("server: {e}"))?;
+        tracing::info!("stopped");
+        Ok(())
+    })
+}
+
+/// Completes on SIGINT (Ctrl-C) or, on Unix, SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
     }
 }
 

@@ -927,3 +927,74 @@ async fn teleop_two_robots_at_once() {
     }
     srv.stop().await;
 }
+
+/// `elbowroom serve --addr 127.0.0.1:0` prints its address, answers, and exits 0 on SIGTERM.
+#[cfg(unix)]
+#[tokio::test]
+async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
+    use std::io::BufRead as _;
+    let dir = std::env::temp_dir().join(format!("elbowroom-serve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("serve.toml");
+    std::fs::write(&cfg, "[limits]\nmax_sessions = 1\n").unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--config"])
+        .arg(&cfg)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .expect(&line)
+        .to_owned();
+    let ch = Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let n = RobotsClient::new(ch.clone())
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .robots
+        .len();
+    assert!(n >= 3);
+    // The configured session limit is in force.
+    let _s = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
+    let e = Session::open(&ch, start("paper", "", &Q))
+        .await
+        .err()
+        .unwrap();
+    assert_eq!(e.code(), Code::ResourceExhausted);
+    let ok = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(10) {
+            let _ = child.kill();
+            panic!("server did not stop within 10 s of SIGTERM");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert!(status.success(), "{status:?}");
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(
+        err.contains("session start") && err.contains("session end"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,6 +12,7 @@
 //! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
 //! serves it, so steps take no lock either.
 
+pub mod config;
 pub mod convert;
 pub mod error;
 pub mod pb;
@@ -213,6 +214,30 @@ impl Service {
                 shutting_down: tokio::sync::watch::Sender::new(false),
             }),
         }
+    }
+
+    /// Creates or replaces the named world (e.g. from the `serve` configuration).
+    ///
+    /// # Errors
+    /// [`Error::ResourceExhausted`] past the obstacle or world limits,
+    /// [`Error::InvalidArgument`] for an empty name.
+    pub fn put_world(&self, name: &str, world: World) -> Result<(), Error> {
+        if name.is_empty() {
+            return Err(Error::invalid("world", "must be a non-empty name"));
+        }
+        let limits = &self.state.config.limits;
+        self.state.check_limit(
+            "obstacles per world",
+            limits.max_obstacles_per_world,
+            world.scene().len(),
+        )?;
+        let mut map = self.state.worlds.write().unwrap_or_else(|p| p.into_inner());
+        if !map.contains_key(name) {
+            self.state
+                .check_limit("worlds", limits.max_worlds, map.len() + 1)?;
+        }
+        map.insert(name.to_owned(), Arc::new(WorldEntry::new(world)));
+        Ok(())
     }
 
     /// Open teleoperation sessions right now.

@@ -1,0 +1,125 @@
+//! The `serve` configuration file (TOML). Every key is optional; command-line flags override it.
+//!
+//! ```toml
+//! addr = "127.0.0.1:50051"        # listen address; port 0 picks a free one
+//! robots = "robots.toml"          # extra robots on top of the built-in catalogue
+//!
+//! [limits]
+//! max_sessions = 64
+//! max_obstacles_per_world = 1024
+//! max_path_length = 100000
+//! max_message_bytes = 16777216
+//! max_worlds = 1024
+//!
+//! [resolver]                      # server defaults; requests may override them
+//! safety_distance = 0.02          # metres
+//! alpha_rate = 2.0                # rad/s
+//!
+//! [worlds]                        # named worlds loaded at start (world files, world frame)
+//! cell = "cell.toml"
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::Limits;
+
+/// The parsed file; relative paths are resolved against the file's directory.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ServeFile {
+    /// Listen address, `host:port`.
+    pub addr: Option<String>,
+    /// A robots TOML file (see `Catalogue::with_file`).
+    pub robots: Option<PathBuf>,
+    /// Limit overrides.
+    #[serde(default)]
+    pub limits: LimitsFile,
+    /// Resolver default overrides.
+    #[serde(default)]
+    pub resolver: ResolverFile,
+    /// World name → world file.
+    #[serde(default)]
+    pub worlds: BTreeMap<String, PathBuf>,
+}
+
+/// `[limits]`: each key overrides one field of [`Limits`].
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsFile {
+    /// See [`Limits::max_sessions`].
+    pub max_sessions: Option<usize>,
+    /// See [`Limits::max_obstacles_per_world`].
+    pub max_obstacles_per_world: Option<usize>,
+    /// See [`Limits::max_path_length`].
+    pub max_path_length: Option<usize>,
+    /// See [`Limits::max_message_bytes`].
+    pub max_message_bytes: Option<usize>,
+    /// See [`Limits::max_worlds`].
+    pub max_worlds: Option<usize>,
+}
+
+/// `[resolver]`: server-wide resolver defaults.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ResolverFile {
+    /// Metres, ≥ 0.
+    pub safety_distance: Option<f64>,
+    /// rad/s, > 0.
+    pub alpha_rate: Option<f64>,
+}
+
+impl LimitsFile {
+    /// `base` with this file's overrides.
+    pub fn apply(&self, mut base: Limits) -> Limits {
+        let set = |dst: &mut usize, v: Option<usize>| {
+            if let Some(v) = v {
+                *dst = v;
+            }
+        };
+        set(&mut base.max_sessions, self.max_sessions);
+        set(
+            &mut base.max_obstacles_per_world,
+            self.max_obstacles_per_world,
+        );
+        set(&mut base.max_path_length, self.max_path_length);
+        set(&mut base.max_message_bytes, self.max_message_bytes);
+        set(&mut base.max_worlds, self.max_worlds);
+        base
+    }
+}
+
+impl ServeFile {
+    /// Reads and parses `path`, resolving relative paths against its directory.
+    ///
+    /// # Errors
+    /// A message naming the file for an I/O or TOML error.
+    pub fn load(path: &Path) -> Result<ServeFile, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut f: ServeFile =
+            toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        if let Some(r) = &mut f.robots {
+            *r = dir.join(&*r);
+        }
+        for p in f.worlds.values_mut() {
+            *p = dir.join(&*p);
+        }
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limits_and_unknown_keys() {
+        let f: ServeFile =
+            toml::from_str("addr = \"127.0.0.1:0\"\n[limits]\nmax_sessions = 3\n").unwrap();
+        assert_eq!(f.limits.apply(Limits::default()).max_sessions, 3);
+        assert!(toml::from_str::<ServeFile>("adress = \"x\"").is_err());
+    }
+}
