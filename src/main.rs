@@ -93,7 +93,8 @@ struct ServeArgs {
     /// Listen address (`host:port`; port 0 picks a free one). Default 127.0.0.1:50051.
     #[arg(long)]
     addr: Option<String>,
-    /// Server configuration TOML (address, robots, limits, resolver defaults, worlds).
+    /// Server configuration TOML (address, robots, limits, resolver defaults, worlds, bearer
+    /// tokens scoped to robots).
     #[arg(long)]
     config: Option<PathBuf>,
     /// TOML file of extra robots (overrides the configuration's `robots`).
@@ -251,6 +252,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
     };
     let mut config = ServiceConfig {
         limits: flags.apply(file.limits.apply(Default::default())),
+        tokens: file.token_scopes(),
         ..ServiceConfig::default()
     };
     if let Some(d) = file.resolver.safety_distance {

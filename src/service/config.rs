@@ -17,6 +17,10 @@
 //!
 //! [worlds]                        # named worlds loaded at start (world files, world frame)
 //! cell = "cell.toml"
+//!
+//! [tokens]                        # bearer tokens → robots they may use ("*" = all);
+//! "s3cret-operator" = ["paper"]    # none: no authentication
+//! "s3cret-admin" = ["*"]
 //! ```
 
 use std::collections::BTreeMap;
@@ -43,6 +47,9 @@ pub struct ServeFile {
     /// World name → world file.
     #[serde(default)]
     pub worlds: BTreeMap<String, PathBuf>,
+    /// Bearer token → robots it may use (`"*"` for all).
+    #[serde(default)]
+    pub tokens: BTreeMap<String, Vec<String>>,
 }
 
 /// `[limits]`: each key overrides one field of [`Limits`].
@@ -92,6 +99,21 @@ impl LimitsFile {
 }
 
 impl ServeFile {
+    /// The `[tokens]` table as scopes.
+    pub fn token_scopes(&self) -> std::collections::HashMap<String, super::TokenScope> {
+        self.tokens
+            .iter()
+            .map(|(t, rs)| {
+                let scope = if rs.iter().any(|r| r == "*") {
+                    super::TokenScope::All
+                } else {
+                    super::TokenScope::Robots(rs.clone())
+                };
+                (t.clone(), scope)
+            })
+            .collect()
+    }
+
     /// Reads and parses `path`, resolving relative paths against its directory.
     ///
     /// # Errors

@@ -31,6 +31,15 @@ pub enum Error {
         /// What the request would need.
         requested: usize,
     },
+    /// Tokens are configured and the call carries none, or an unknown one.
+    #[error("missing or unknown bearer token; send `authorization: Bearer <token>`")]
+    Unauthenticated,
+    /// The token is valid but not for this robot.
+    #[error("the token is not allowed to use robot {robot:?}")]
+    PermissionDenied {
+        /// The robot asked for.
+        robot: String,
+    },
     /// Our own fault (a library error that validation should have prevented).
     #[error("internal error: {0}")]
     Internal(String),
@@ -53,6 +62,8 @@ impl From<Error> for tonic::Status {
             Error::InvalidArgument { .. } => tonic::Status::invalid_argument(msg),
             Error::NotFound { .. } => tonic::Status::not_found(msg),
             Error::ResourceExhausted { .. } => tonic::Status::resource_exhausted(msg),
+            Error::Unauthenticated => tonic::Status::unauthenticated(msg),
+            Error::PermissionDenied { .. } => tonic::Status::permission_denied(msg),
             Error::Internal(_) => tonic::Status::internal(msg),
         }
     }

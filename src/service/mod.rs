@@ -60,11 +60,23 @@ impl Default for Limits {
     }
 }
 
+/// What a bearer token may use.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TokenScope {
+    /// Every robot (and every world).
+    All,
+    /// Only these robots (worlds are open to any valid token).
+    Robots(Vec<String>),
+}
+
 /// Everything the service needs besides the catalogue.
 #[derive(Debug, Clone, Default)]
 pub struct ServiceConfig {
     /// Limits.
     pub limits: Limits,
+    /// Bearer tokens and their scopes. Empty: no authentication. Otherwise every call needs
+    /// `authorization: Bearer <token>` (health and reflection stay open).
+    pub tokens: HashMap<String, TokenScope>,
     /// Default resolver settings; requests override `safety_distance` and `alpha_rate`.
     pub resolver: ResolverSettings,
 }
@@ -126,6 +138,32 @@ impl State {
         })
     }
 
+    /// Checks the call's bearer token: any valid token when `robot` is `None`, else one scoped
+    /// to `robot`.
+    pub(crate) fn authorize(
+        &self,
+        metadata: &tonic::metadata::MetadataMap,
+        robot: Option<&str>,
+    ) -> Result<(), Error> {
+        let tokens = &self.config.tokens;
+        if tokens.is_empty() {
+            return Ok(());
+        }
+        let scope = metadata
+            .get("authorization")
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .and_then(|t| tokens.get(t.trim()))
+            .ok_or(Error::Unauthenticated)?;
+        match (scope, robot) {
+            (TokenScope::All, _) | (_, None) => Ok(()),
+            (TokenScope::Robots(rs), Some(r)) if rs.iter().any(|x| x == r) => Ok(()),
+            (TokenScope::Robots(_), Some(r)) => Err(Error::PermissionDenied {
+                robot: r.to_owned(),
+            }),
+        }
+    }
+
     pub(crate) fn world_entry(&self, name: &str) -> Result<Arc<WorldEntry>, Error> {
         self.worlds
             .read()
@@ -183,6 +221,30 @@ impl State {
             Ok(())
         }
     }
+}
+
+/// tonic refuses a request message above the decoding limit with `OUT_OF_RANGE`; the API (like
+/// grpc-go and grpc-core) reports it as `RESOURCE_EXHAUSTED`. This rewrites the trailers-only
+/// answer of such a refusal (a unary call, or a stream's first message). A stream message that
+/// is too large later in the stream still ends it with tonic's `OUT_OF_RANGE`.
+fn oversize_is_resource_exhausted<B>(
+    mut res: tonic::codegen::http::Response<B>,
+) -> tonic::codegen::http::Response<B> {
+    let h = res.headers_mut();
+    let oversize = h.get("grpc-status").is_some_and(|v| v == "11")
+        && h.get("grpc-message")
+            .and_then(|v| v.to_str().ok())
+            // grpc-message is percent-encoded; tonic encodes spaces too.
+            .is_some_and(|m| m.replace("%20", " ").contains("message length too large"));
+    if oversize {
+        let code = (tonic::Code::ResourceExhausted as i32).to_string();
+        h.insert(
+            "grpc-status",
+            code.parse()
+                .expect("a decimal number is a valid header value"),
+        );
+    }
+    res
 }
 
 /// A claimed session slot; dropping it frees the slot.
@@ -286,6 +348,9 @@ impl Service {
             };
         }
         tonic::transport::Server::builder()
+            .layer(tower::util::MapResponseLayer::new(
+                oversize_is_resource_exhausted,
+            ))
             .add_service(health)
             .add_service(reflection)
             .add_service(limited!(pb::robots_server::RobotsServer::new(h.clone())))

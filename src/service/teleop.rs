@@ -74,6 +74,9 @@ impl pb::teleop_server::Teleop for TeleopHandler {
             .remote_addr()
             .map(|a| a.to_string())
             .unwrap_or_else(|| "in-process".into());
+        // Any valid token to open the stream; the robot scope is checked on `start`.
+        self.0.authorize(request.metadata(), None)?;
+        let metadata = request.metadata().clone();
         let mut inbound = request.into_inner();
         let first = inbound
             .message()
@@ -82,6 +85,7 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let Some(pb::teleop_request::Msg::Start(start)) = first.msg else {
             return Err(Error::invalid("start", "the first message must be `start`").into());
         };
+        self.0.authorize(&metadata, Some(&start.robot))?;
         let start = validate_start(&self.0, &start)?;
         let slot = self.0.claim_session()?;
         let (tx, rx) = mpsc::channel(64);

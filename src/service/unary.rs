@@ -76,8 +76,9 @@ fn robot_info(m: &ArmModel) -> pb::RobotInfo {
 impl pb::robots_server::Robots for Handlers {
     async fn list_robots(
         &self,
-        _request: Request<pb::ListRobotsRequest>,
+        request: Request<pb::ListRobotsRequest>,
     ) -> Result<Response<pb::ListRobotsResponse>, Status> {
+        self.0.authorize(request.metadata(), None)?;
         Ok(Response::new(pb::ListRobotsResponse {
             robots: self.0.catalogue.robots().iter().map(robot_info).collect(),
         }))
@@ -87,7 +88,9 @@ impl pb::robots_server::Robots for Handlers {
         &self,
         request: Request<pb::DescribeRobotRequest>,
     ) -> Result<Response<pb::RobotInfo>, Status> {
-        let m = self.0.robot(&request.get_ref().robot)?;
+        let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
+        let m = self.0.robot(&r.robot)?;
         Ok(Response::new(robot_info(m)))
     }
 }
@@ -99,6 +102,7 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::ForwardKinematicsRequest>,
     ) -> Result<Response<pb::ForwardKinematicsResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let m = self.0.robot(&r.robot)?;
         let limits = &self.0.config.limits;
         self.0.check_limit(
@@ -128,6 +132,7 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::InverseKinematicsRequest>,
     ) -> Result<Response<pb::InverseKinematicsResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let m = self.0.robot(&r.robot)?;
         let pose = cv::pose("base_from_flange", r.base_from_flange.as_ref())?;
         let alpha = cv::finite("alpha", r.alpha)?;
@@ -170,6 +175,7 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::ElbowAngleRequest>,
     ) -> Result<Response<pb::ElbowAngleResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let m = self.0.robot(&r.robot)?;
         let q = cv::joints("q", m, &r.q)?;
         Ok(Response::new(pb::ElbowAngleResponse {
@@ -182,6 +188,7 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::JacobianRequest>,
     ) -> Result<Response<pb::JacobianResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let m = self.0.robot(&r.robot)?;
         let q = cv::joints("q", m, &r.q)?;
         let j = augmented_jacobian(m, &q);
@@ -223,6 +230,7 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::SafeArcsRequest>,
     ) -> Result<Response<pb::SafeArcsResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
         let pose = cv::pose("base_from_flange", r.base_from_flange.as_ref())?;
         let mut out = pb::SafeArcsResponse {
@@ -271,6 +279,7 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::ResolveRequest>,
     ) -> Result<Response<pb::ResolveResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
         let command = Command {
             base_from_flange: cv::pose("base_from_flange", r.base_from_flange.as_ref())?,
@@ -302,6 +311,7 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::ResolveBatchRequest>,
     ) -> Result<Response<pb::ResolveBatchResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
         self.0.check_limit(
             "path length",
@@ -352,6 +362,7 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::PlanPathRequest>,
     ) -> Result<Response<pb::PlanPathResponse>, Status> {
         let r = request.get_ref();
+        self.0.authorize(request.metadata(), Some(&r.robot))?;
         let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
         self.0.check_limit(
             "path length",
@@ -493,6 +504,7 @@ impl pb::worlds_server::Worlds for Handlers {
         &self,
         request: Request<pb::PutWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
+        self.0.authorize(request.metadata(), None)?;
         let r = request.into_inner();
         if r.world.is_empty() {
             return Err(Error::invalid("world", "must be a non-empty name").into());
@@ -538,6 +550,7 @@ impl pb::worlds_server::Worlds for Handlers {
         &self,
         request: Request<pb::UpdateWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
+        self.0.authorize(request.metadata(), None)?;
         let r = request.get_ref();
         let entry = self.0.world_entry(&r.world)?;
         let max = self.0.config.limits.max_obstacles_per_world;
@@ -549,6 +562,7 @@ impl pb::worlds_server::Worlds for Handlers {
         &self,
         request: Request<pb::DeleteWorldRequest>,
     ) -> Result<Response<pb::DeleteWorldResponse>, Status> {
+        self.0.authorize(request.metadata(), None)?;
         let name = &request.get_ref().world;
         let removed = self
             .0
@@ -571,6 +585,7 @@ impl pb::worlds_server::Worlds for Handlers {
         &self,
         request: Request<pb::GetWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
+        self.0.authorize(request.metadata(), None)?;
         let name = &request.get_ref().world;
         let w = self.0.world_entry(name)?.load();
         Ok(Response::new(world_info(name, &w)))
