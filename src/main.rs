@@ -77,6 +77,9 @@ enum Command {
     /// Prints `listening on HOST:PORT` to stdout once bound; logs go to stderr (`RUST_LOG`).
     /// SIGINT or SIGTERM shut it down gracefully.
     Serve(ServeArgs),
+    /// Load-test a server's Teleoperate stream: N streams at f Hz; RTT quantiles, throughput,
+    /// missing and out-of-order replies.
+    BenchClient(BenchArgs),
     /// Reproduce an experiment: `paper` runs the paper's §IV simulation.
     Demo {
         /// Which demo (only `paper`).
@@ -112,6 +115,35 @@ struct ServeArgs {
     /// Largest message, bytes.
     #[arg(long)]
     max_message_bytes: Option<usize>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Server address, `host:port`.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    addr: String,
+    /// Robot name.
+    #[arg(long, default_value = "paper")]
+    robot: String,
+    /// Concurrent streams.
+    #[arg(long, default_value_t = 4)]
+    streams: usize,
+    /// Commands per second per stream.
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    /// Seconds to send for.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Seed configuration q1..q7 (robot convention, rad), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.3,0.6,-0.2,1.1,0.4,0.7,-0.3"
+    )]
+    seed: Vec<f64>,
+    /// Bearer token (or the ELBOWROOM_TOKEN environment variable).
+    #[arg(long, env = "ELBOWROOM_TOKEN")]
+    token: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -206,6 +238,7 @@ fn run(args: Args) -> Result<(), String> {
             .map_err(|e| e.to_string())
         }
         Command::Serve(a) => serve(a),
+        Command::BenchClient(a) => bench_client(a),
         Command::Demo { name: _, out } => {
             for (amplitude, stem) in [(1.0, "paper"), (100.0, "paper_100mm")] {
                 let report = run_paper_demo(amplitude, 0.5)?;
@@ -295,6 +328,38 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         tracing::info!("stopped");
         Ok(())
     })
+}
+
+fn bench_client(a: BenchArgs) -> Result<(), String> {
+    use elbowroom::service::bench::{BenchSettings, run_bench};
+    if !(a.rate.is_finite() && a.rate > 0.0 && a.seconds.is_finite() && a.seconds > 0.0) {
+        return Err("--rate and --seconds must be finite and > 0".into());
+    }
+    let settings = BenchSettings {
+        endpoint: format!("http://{}", a.addr),
+        robot: a.robot,
+        seed: a.seed,
+        streams: a.streams,
+        rate: a.rate,
+        seconds: a.seconds,
+        radius: 0.02,
+        period: 2.0,
+        token: a.token,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("tokio runtime: {e}"))?;
+    let report = rt.block_on(run_bench(&settings))?;
+    println!(
+        "{} streams x {} Hz x {} s against {}",
+        settings.streams, settings.rate, settings.seconds, settings.endpoint
+    );
+    println!("{}", report.summary());
+    if report.missing > 0 || report.out_of_order > 0 {
+        return Err("missing or out-of-order replies".into());
+    }
+    Ok(())
 }
 
 /// Completes on SIGINT (Ctrl-C) or, on Unix, SIGTERM.

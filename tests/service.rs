@@ -1106,3 +1106,28 @@ async fn oversized_messages_are_resource_exhausted() {
     fk(&ch, "paper", &Q).await;
     srv.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bench_client_gets_every_reply_in_order() {
+    use elbowroom::service::bench::{BenchSettings, run_bench};
+    let srv = TestServer::start(Limits::default()).await;
+    let report = run_bench(&BenchSettings {
+        endpoint: format!("http://{}", srv.addr),
+        robot: "paper".into(),
+        seed: Q.to_vec(),
+        streams: 2,
+        rate: 100.0,
+        seconds: 0.3,
+        radius: 0.02,
+        period: 2.0,
+        token: None,
+    })
+    .await
+    .unwrap();
+    assert_eq!(report.sent, 60, "{}", report.summary());
+    assert_eq!(report.received, 60);
+    assert_eq!((report.missing, report.out_of_order), (0, 0));
+    assert_eq!(report.rtts.len(), 60);
+    assert!(report.quantile(0.5) > 0.0 && report.quantile(0.999) >= report.quantile(0.5));
+    srv.stop().await;
+}

@@ -4,6 +4,7 @@
 //! - [`pb`]: the generated messages and stubs.
 //! - [`convert`]: validation of raw messages into library values, once, and conversions back.
 //! - [`error`]: the service [`Error`] and its one mapping onto [`tonic::Status`].
+//! - [`bench`]: the `bench-client` load generator; [`config`]: the `serve` TOML file.
 //! - `unary`: Robots, Kinematics, Redundancy and Worlds handlers; `teleop`: the bidi stream.
 //!
 //! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
@@ -12,6 +13,7 @@
 //! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
 //! serves it, so steps take no lock either.
 
+pub mod bench;
 pub mod config;
 pub mod convert;
 pub mod error;

@@ -1,0 +1,236 @@
+//! A load generator for the Teleoperate stream (`elbowroom bench-client`).
+//!
+//! N concurrent sessions each send pose commands at a fixed rate: the flange traces a circle of
+//! radius `radius` (metres) in the base y–z plane around the pose of a seed configuration, one
+//! revolution every `period` seconds. Each reply is matched to its command by `seq`; the round
+//! trip time (RTT) is measured from just before the command is queued to when the reply arrives.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::Channel;
+
+use super::pb;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct BenchSettings {
+    /// `http://host:port`.
+    pub endpoint: String,
+    /// Robot name.
+    pub robot: String,
+    /// Seed configuration, robot convention, radians.
+    pub seed: Vec<f64>,
+    /// Concurrent streams.
+    pub streams: usize,
+    /// Commands per second per stream.
+    pub rate: f64,
+    /// How long to send, seconds.
+    pub seconds: f64,
+    /// Circle radius, metres.
+    pub radius: f64,
+    /// Circle period, seconds.
+    pub period: f64,
+    /// Bearer token, if the server needs one.
+    pub token: Option<String>,
+}
+
+/// What happened.
+#[derive(Debug, Clone, Default)]
+pub struct BenchReport {
+    /// Commands sent.
+    pub sent: u64,
+    /// Replies received.
+    pub received: u64,
+    /// Commands with no reply by the end (sent − matched).
+    pub missing: u64,
+    /// Replies whose seq was not the next one expected on their stream.
+    pub out_of_order: u64,
+    /// Replies by outcome name.
+    pub outcomes: HashMap<String, u64>,
+    /// Sorted RTTs, seconds.
+    pub rtts: Vec<f64>,
+    /// Wall time from the first send to the last reply, seconds.
+    pub elapsed: f64,
+}
+
+impl BenchReport {
+    /// The `p`-quantile (0..=1) of the RTTs, seconds (NaN with none).
+    pub fn quantile(&self, p: f64) -> f64 {
+        if self.rtts.is_empty() {
+            return f64::NAN;
+        }
+        let i = ((self.rtts.len() as f64 - 1.0) * p).round() as usize;
+        self.rtts[i.min(self.rtts.len() - 1)]
+    }
+
+    /// A human-readable summary.
+    pub fn summary(&self) -> String {
+        let mut outcomes: Vec<_> = self.outcomes.iter().collect();
+        outcomes.sort();
+        format!(
+            "sent {} received {} missing {} out_of_order {}\n\
+             rtt p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us\n\
+             throughput {:.0} replies/s over {:.2} s\noutcomes {:?}",
+            self.sent,
+            self.received,
+            self.missing,
+            self.out_of_order,
+            self.quantile(0.5) * 1e6,
+            self.quantile(0.99) * 1e6,
+            self.quantile(0.999) * 1e6,
+            self.rtts.last().copied().unwrap_or(f64::NAN) * 1e6,
+            self.received as f64 / self.elapsed.max(1e-9),
+            self.elapsed,
+            outcomes
+        )
+    }
+}
+
+fn authed<T>(msg: T, token: &Option<String>) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(msg);
+    if let Some(t) = token
+        && let Ok(v) = format!("Bearer {t}").parse()
+    {
+        r.metadata_mut().insert("authorization", v);
+    }
+    r
+}
+
+/// Runs the benchmark.
+///
+/// # Errors
+/// A connection error, or a refused session start (the status's message).
+pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
+    let ch = Channel::from_shared(s.endpoint.clone())
+        .map_err(|e| e.to_string())?
+        .connect()
+        .await
+        .map_err(|e| format!("connect {}: {e}", s.endpoint))?;
+    let fk = pb::kinematics_client::KinematicsClient::new(ch.clone())
+        .forward_kinematics(authed(
+            pb::ForwardKinematicsRequest {
+                robot: s.robot.clone(),
+                configurations: vec![pb::Joints { q: s.seed.clone() }],
+            },
+            &s.token,
+        ))
+        .await
+        .map_err(|e| e.message().to_owned())?
+        .into_inner();
+    let p0 = fk
+        .results
+        .first()
+        .and_then(|r| r.base_from_flange.clone())
+        .ok_or("forward kinematics gave no pose")?;
+    let t0 = Instant::now();
+    let mut tasks = Vec::new();
+    for _ in 0..s.streams {
+        tasks.push(tokio::spawn(one_stream(ch.clone(), s.clone(), p0.clone())));
+    }
+    let mut report = BenchReport::default();
+    for t in tasks {
+        let r = t.await.map_err(|e| e.to_string())??;
+        report.sent += r.sent;
+        report.received += r.received;
+        report.missing += r.missing;
+        report.out_of_order += r.out_of_order;
+        report.rtts.extend(r.rtts);
+        for (k, v) in r.outcomes {
+            *report.outcomes.entry(k).or_default() += v;
+        }
+    }
+    report.elapsed = t0.elapsed().as_secs_f64();
+    report.rtts.sort_by(f64::total_cmp);
+    Ok(report)
+}
+
+async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<BenchReport, String> {
+    let (tx, rx) = mpsc::channel(1024);
+    tx.send(pb::TeleopRequest {
+        msg: Some(pb::teleop_request::Msg::Start(pb::SessionStart {
+            robot: s.robot.clone(),
+            world: String::new(),
+            options: None,
+            seed: s.seed.clone(),
+        })),
+    })
+    .await
+    .map_err(|e| e.to_string())?;
+    let mut inbound = pb::teleop_client::TeleopClient::new(ch)
+        .teleoperate(authed(ReceiverStream::new(rx), &s.token))
+        .await
+        .map_err(|e| e.message().to_owned())?
+        .into_inner();
+    let sent_at: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    let sender = {
+        let sent_at = sent_at.clone();
+        let s = s.clone();
+        tokio::spawn(async move {
+            let dt = 1.0 / s.rate;
+            let n = (s.seconds * s.rate).round() as u64;
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let t0 = p0.translation.clone().unwrap_or_default();
+            for seq in 0..n {
+                tick.tick().await;
+                let phase = 2.0 * std::f64::consts::PI * (seq as f64 * dt) / s.period;
+                let mut p = p0.clone();
+                p.translation = Some(pb::Vec3 {
+                    x: t0.x,
+                    y: t0.y + s.radius * phase.sin(),
+                    z: t0.z + s.radius * (1.0 - phase.cos()),
+                });
+                let cmd = pb::TeleopRequest {
+                    msg: Some(pb::teleop_request::Msg::Command(pb::TeleopCommand {
+                        seq,
+                        target: Some(pb::teleop_command::Target::BaseFromFlange(p)),
+                        dt,
+                        preferred_alpha: None,
+                    })),
+                };
+                sent_at
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .insert(seq, Instant::now());
+                if tx.send(cmd).await.is_err() {
+                    return seq;
+                }
+            }
+            // Dropping `tx` half-closes the stream; the server answers what it has, then ends.
+            n
+        })
+    };
+    let mut r = BenchReport::default();
+    let mut expected = 0u64;
+    while let Ok(Some(msg)) = inbound.message().await {
+        let Some(pb::teleop_response::Msg::Solution(sol)) = msg.msg else {
+            continue;
+        };
+        let now = Instant::now();
+        r.received += 1;
+        if sol.seq != expected {
+            r.out_of_order += 1;
+        }
+        expected = sol.seq + 1;
+        if let Some(t) = sent_at
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(&sol.seq)
+        {
+            r.rtts.push((now - t).as_secs_f64());
+        }
+        let name = sol
+            .solution
+            .and_then(|x| pb::Outcome::try_from(x.outcome).ok())
+            .map(|o| o.as_str_name().to_owned())
+            .unwrap_or_else(|| "?".into());
+        *r.outcomes.entry(name).or_default() += 1;
+    }
+    r.sent = sender.await.map_err(|e| e.to_string())?;
+    r.missing = sent_at.lock().unwrap_or_else(|e| e.into_inner()).len() as u64;
+    Ok(r)
+}
