@@ -365,4 +365,34 @@ mod tests {
         let e = pose("a", None).unwrap_err();
         assert!(e.to_string().starts_with("a:"), "{e}");
     }
+
+    fn any_f64() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            any::<f64>(),
+            -2.0..2.0f64,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(0.0)
+        ]
+    }
+
+    proptest::proptest! {
+        /// The validators never panic, and whatever they accept is finite and unit.
+        #[test]
+        fn validators_never_panic(v in proptest::collection::vec(any_f64(), 7..=9)) {
+            let raw = pb::Pose {
+                translation: Some(pb::Vec3 { x: v[0], y: v[1], z: v[2] }),
+                rotation: Some(pb::Quaternion { x: v[3], y: v[4], z: v[5], w: v[6] }),
+            };
+            if let Ok(p) = pose("p", Some(&raw)) {
+                proptest::prop_assert!(p.to_homogeneous().iter().all(|x| x.is_finite()));
+                proptest::prop_assert!((p.rotation.norm() - 1.0).abs() < 1e-12);
+            }
+            let m = crate::robot::Catalogue::builtin();
+            let _ = joints("q", &m.robots()[0], &v);
+            let plane_msg = pb::Plane { normal: raw.translation, offset: v[6] };
+            let _ = plane("plane", &plane_msg);
+        }
+    }
 }
