@@ -4,7 +4,7 @@
 //! - [`pb`]: the generated messages and stubs.
 //! - [`convert`]: validation of raw messages into library values, once, and conversions back.
 //! - [`error`]: the service [`Error`] and its one mapping onto [`tonic::Status`].
-//! - [`bench`]: the `bench-client` load generator; [`config`]: the `serve` TOML file.
+//! - [`bench`](mod@bench): the `bench-client` load generator; [`config`]: the `serve` TOML file.
 //! - `unary`: Robots, Kinematics, Redundancy and Worlds handlers; `teleop`: the bidi stream.
 //!
 //! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
