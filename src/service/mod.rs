@@ -369,6 +369,10 @@ impl Service {
                 async move {
                     shutdown.await;
                     tracing::info!("shutting down: draining calls and sessions");
+                    // Load balancers polling health stop sending new calls while we drain.
+                    reporter
+                        .set_service_status("", tonic_health::ServingStatus::NotServing)
+                        .await;
                     self.state.shutting_down.send_replace(true);
                 },
             )
