@@ -1131,3 +1131,35 @@ async fn bench_client_gets_every_reply_in_order() {
     assert!(report.quantile(0.5) > 0.0 && report.quantile(0.999) >= report.quantile(0.5));
     srv.stop().await;
 }
+
+/// 16 streams on one connection sending at 1 kHz, ahead of a debug-build server: every command
+/// answered, in order. (The h2 GOAWAY "too_many_data_frames" this guards against, see
+/// `CONNECTION_WINDOW` in `src/service/mod.rs`, showed up only with the release bench-client at
+/// 32 streams × 1 kHz; this test passes with or without that fix, it is a smoke test.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commands_buffered_ahead_of_the_sessions_do_not_kill_the_connection() {
+    use elbowroom::service::bench::{BenchSettings, run_bench};
+    let srv = TestServer::start(Limits::default()).await;
+    let report = run_bench(&BenchSettings {
+        endpoint: format!("http://{}", srv.addr),
+        robot: "paper".into(),
+        seed: Q.to_vec(),
+        streams: 16,
+        rate: 1000.0,
+        seconds: 0.04,
+        radius: 0.02,
+        period: 2.0,
+        token: None,
+    })
+    .await
+    .unwrap();
+    assert!(report.errors.is_empty(), "{}", report.summary());
+    assert_eq!(
+        (report.sent, report.received),
+        (640, 640),
+        "{}",
+        report.summary()
+    );
+    assert_eq!((report.missing, report.out_of_order), (0, 0));
+    srv.stop().await;
+}

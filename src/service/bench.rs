@@ -55,6 +55,8 @@ pub struct BenchReport {
     pub rtts: Vec<f64>,
     /// Wall time from the first send to the last reply, seconds.
     pub elapsed: f64,
+    /// Statuses that ended streams early, one per stream that failed.
+    pub errors: Vec<String>,
 }
 
 impl BenchReport {
@@ -74,7 +76,7 @@ impl BenchReport {
         format!(
             "sent {} received {} missing {} out_of_order {}\n\
              rtt p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us\n\
-             throughput {:.0} replies/s over {:.2} s\noutcomes {:?}",
+             throughput {:.0} replies/s over {:.2} s\noutcomes {:?}{}",
             self.sent,
             self.received,
             self.missing,
@@ -85,7 +87,12 @@ impl BenchReport {
             self.rtts.last().copied().unwrap_or(f64::NAN) * 1e6,
             self.received as f64 / self.elapsed.max(1e-9),
             self.elapsed,
-            outcomes
+            outcomes,
+            if self.errors.is_empty() {
+                String::new()
+            } else {
+                format!("\nstream errors {:?}", self.errors)
+            }
         )
     }
 }
@@ -139,6 +146,7 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
         report.missing += r.missing;
         report.out_of_order += r.out_of_order;
         report.rtts.extend(r.rtts);
+        report.errors.extend(r.errors);
         for (k, v) in r.outcomes {
             *report.outcomes.entry(k).or_default() += v;
         }
@@ -206,7 +214,15 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
     };
     let mut r = BenchReport::default();
     let mut expected = 0u64;
-    while let Ok(Some(msg)) = inbound.message().await {
+    loop {
+        let msg = match inbound.message().await {
+            Ok(Some(m)) => m,
+            Ok(None) => break,
+            Err(e) => {
+                r.errors.push(format!("{:?}: {}", e.code(), e.message()));
+                break;
+            }
+        };
         let Some(pb::teleop_response::Msg::Solution(sol)) = msg.msg else {
             continue;
         };

@@ -225,6 +225,9 @@ impl State {
     }
 }
 
+/// HTTP/2 connection flow-control window of the server, bytes (see [`Service::serve`]).
+const CONNECTION_WINDOW: u32 = 32 << 20;
+
 /// tonic refuses a request message above the decoding limit with `OUT_OF_RANGE`; the API (like
 /// grpc-go and grpc-core) reports it as `RESOURCE_EXHAUSTED`. This rewrites the trailers-only
 /// answer of such a refusal (a unary call, or a stream's first message). A stream message that
@@ -350,6 +353,13 @@ impl Service {
             };
         }
         tonic::transport::Server::builder()
+            // h2 sends GOAWAY(ENHANCE_YOUR_CALM, "too_many_data_frames") once the small DATA
+            // frames buffered on a connection cost more than half its window (each frame under
+            // 256 B counts as 256 B). Teleop commands are ~100 B, so a client running ahead of
+            // its sessions on the default 64 KiB window lost every stream of its connection
+            // after ~170 frames (found with bench-client, 32 streams at 1 kHz). A 32 MiB
+            // connection window raises the budget to 16 MiB: ~100 000 buffered commands.
+            .initial_connection_window_size(Some(CONNECTION_WINDOW))
             .layer(tower::util::MapResponseLayer::new(
                 oversize_is_resource_exhausted,
             ))

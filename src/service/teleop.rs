@@ -143,7 +143,16 @@ async fn run_session(
         let msg = match msg {
             Ok(Some(m)) => m,
             Ok(None) => break "client closed",
-            Err(_) => break "client error",
+            Err(e) => {
+                let mut cause = String::new();
+                let mut src = std::error::Error::source(&e);
+                while let Some(c) = src {
+                    cause.push_str(&format!(": {c}"));
+                    src = c.source();
+                }
+                tracing::warn!(robot = %start.robot, %peer, status = %e.message(), %cause, "session stream error");
+                break "client error";
+            }
         };
         let reply = match msg.msg {
             Some(pb::teleop_request::Msg::Command(c)) => {
