@@ -72,6 +72,14 @@ enum Command {
         #[arg(long, default_value_t = 360)]
         samples: usize,
     },
+    /// Start the gRPC server (built-in catalogue on 127.0.0.1:50051 unless told otherwise).
+    ///
+    /// Prints `listening on HOST:PORT` to stdout once bound; logs go to stderr (`RUST_LOG`).
+    /// SIGINT or SIGTERM shut it down gracefully.
+    Serve(ServeArgs),
+    /// Load-test a server's Teleoperate stream: N streams at f Hz; RTT quantiles, throughput,
+    /// missing and out-of-order replies.
+    BenchClient(BenchArgs),
     /// Reproduce an experiment: `paper` runs the paper's §IV simulation.
     Demo {
         /// Which demo (only `paper`).
@@ -81,6 +89,61 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Listen address (`host:port`; port 0 picks a free one). Default 127.0.0.1:50051.
+    #[arg(long)]
+    addr: Option<String>,
+    /// Server configuration TOML (address, robots, limits, resolver defaults, worlds, bearer
+    /// tokens scoped to robots).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// TOML file of extra robots (overrides the configuration's `robots`).
+    #[arg(long)]
+    robots: Option<PathBuf>,
+    /// Most concurrent teleoperation sessions.
+    #[arg(long)]
+    max_sessions: Option<usize>,
+    /// Most obstacles in one world.
+    #[arg(long)]
+    max_obstacles: Option<usize>,
+    /// Most waypoints in one PlanPath / ResolveBatch / ForwardKinematics call.
+    #[arg(long)]
+    max_path_length: Option<usize>,
+    /// Largest message, bytes.
+    #[arg(long)]
+    max_message_bytes: Option<usize>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Server address, `host:port`.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    addr: String,
+    /// Robot name.
+    #[arg(long, default_value = "paper")]
+    robot: String,
+    /// Concurrent streams.
+    #[arg(long, default_value_t = 4)]
+    streams: usize,
+    /// Commands per second per stream.
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    /// Seconds to send for.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Seed configuration q1..q7 (robot convention, rad), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.3,0.6,-0.2,1.1,0.4,0.7,-0.3"
+    )]
+    seed: Vec<f64>,
+    /// Bearer token (or the ELBOWROOM_TOKEN environment variable).
+    #[arg(long, env = "ELBOWROOM_TOKEN")]
+    token: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -183,6 +246,8 @@ fn run(args: Args) -> Result<(), String> {
             )
             .map_err(|e| e.to_string())
         }
+        Command::Serve(a) => serve(a),
+        Command::BenchClient(a) => bench_client(a),
         Command::Demo { name: _, out } => {
             use std::io::Write as _;
             let mut stdout = stdout;
@@ -201,6 +266,135 @@ fn run(args: Args) -> Result<(), String> {
             }
             Ok(())
         }
+    }
+}
+
+fn serve(a: ServeArgs) -> Result<(), String> {
+    use elbowroom::service::config::{LimitsFile, ServeFile};
+    use elbowroom::service::{Service, ServiceConfig};
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let file = match &a.config {
+        Some(p) => ServeFile::load(p)?,
+        None => ServeFile::default(),
+    };
+    let addr = a
+        .addr
+        .or(file.addr.clone())
+        .unwrap_or_else(|| "127.0.0.1:50051".into());
+    let robots = a.robots.or(file.robots.clone());
+    let cat = catalogue(robots.as_ref())?;
+    let flags = LimitsFile {
+        max_sessions: a.max_sessions,
+        max_obstacles_per_world: a.max_obstacles,
+        max_path_length: a.max_path_length,
+        max_message_bytes: a.max_message_bytes,
+        max_worlds: None,
+    };
+    let mut config = ServiceConfig {
+        limits: flags.apply(file.limits.apply(Default::default())),
+        tokens: file.token_scopes(),
+        ..ServiceConfig::default()
+    };
+    if let Some(d) = file.resolver.safety_distance {
+        config.resolver.safety_distance = d;
+    }
+    if let Some(r) = file.resolver.alpha_rate {
+        config.resolver.alpha_rate = r;
+    }
+    config
+        .resolver
+        .validate()
+        .map_err(|e| format!("[resolver]: {e}"))?;
+    let service = Service::new(cat, config);
+    for (name, path) in &file.worlds {
+        let w = load_world(path, &elbowroom::math::Vec3::zeros()).map_err(|e| e.to_string())?;
+        service
+            .put_world(name, w)
+            .map_err(|e| format!("world {name:?}: {e}"))?;
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("tokio runtime: {e}"))?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(&addr)
+            .await
+            .map_err(|e| format!("bind {addr}: {e}"))?;
+        let bound = listener.local_addr().map_err(|e| e.to_string())?;
+        {
+            use std::io::Write as _;
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "listening on {bound}").map_err(|e| e.to_string())?;
+            out.flush().map_err(|e| e.to_string())?;
+        }
+        tracing::info!(%bound, "elbowroom serving");
+        service
+            .serve(listener, shutdown_signal())
+            .await
+            .map_err(|e| format!("server: {e}"))?;
+        tracing::info!("stopped");
+        Ok(())
+    })
+}
+
+fn bench_client(a: BenchArgs) -> Result<(), String> {
+    use elbowroom::service::bench::{BenchSettings, run_bench};
+    if !(a.rate.is_finite() && a.rate > 0.0 && a.seconds.is_finite() && a.seconds > 0.0) {
+        return Err("--rate and --seconds must be finite and > 0".into());
+    }
+    let settings = BenchSettings {
+        endpoint: format!("http://{}", a.addr),
+        robot: a.robot,
+        seed: a.seed,
+        streams: a.streams,
+        rate: a.rate,
+        seconds: a.seconds,
+        radius: 0.02,
+        period: 2.0,
+        token: a.token,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("tokio runtime: {e}"))?;
+    let report = rt.block_on(run_bench(&settings))?;
+    println!(
+        "{} streams x {} Hz x {} s against {}",
+        settings.streams, settings.rate, settings.seconds, settings.endpoint
+    );
+    println!("{}", report.summary());
+    if report.missing > 0 || report.out_of_order > 0 {
+        return Err("missing or out-of-order replies".into());
+    }
+    Ok(())
+}
+
+/// Completes on SIGINT (Ctrl-C) or, on Unix, SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
     }
 }
 

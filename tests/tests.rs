@@ -7,6 +7,7 @@
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
 //!   changes, and reports every outcome honestly; the paper demo's rows are safe.
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
+//! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0` (issue 5).
 
 mod util;
 
@@ -15,4 +16,5 @@ mod fk_reference;
 mod ik_round_trip;
 mod path;
 mod resolver;
+mod service;
 mod singularities;
