@@ -107,7 +107,7 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
 }
 
 fn shifted(p: &pb::Pose, dx: f64) -> pb::Pose {
-    let mut p = p.clone();
+    let mut p = *p;
     p.translation.as_mut().unwrap().x += dx;
     p
 }
@@ -154,7 +154,7 @@ async fn fk_ik_round_trip_elbow_angle_and_jacobian() {
     let ik = k
         .inverse_kinematics(pb::InverseKinematicsRequest {
             robot: "paper".into(),
-            base_from_flange: f.base_from_flange.clone(),
+            base_from_flange: f.base_from_flange,
             alpha: f.alpha,
             branch: None,
         })
@@ -173,7 +173,7 @@ async fn fk_ik_round_trip_elbow_angle_and_jacobian() {
     let one = k
         .inverse_kinematics(pb::InverseKinematicsRequest {
             robot: "paper".into(),
-            base_from_flange: f.base_from_flange.clone(),
+            base_from_flange: f.base_from_flange,
             alpha: f.alpha,
             branch: Some(f.branch),
         })
@@ -221,7 +221,7 @@ async fn malformed_requests_are_invalid_argument_naming_the_field() {
     let ch = srv.channel().await;
     let f = fk(&ch, "paper", &Q).await;
     let mut k = KinematicsClient::new(ch.clone());
-    let mut off_unit = f.base_from_flange.clone().unwrap();
+    let mut off_unit = f.base_from_flange.unwrap();
     off_unit.rotation.as_mut().unwrap().w += 1e-3;
     let cases: Vec<(pb::InverseKinematicsRequest, &str)> = vec![
         (
@@ -236,7 +236,7 @@ async fn malformed_requests_are_invalid_argument_naming_the_field() {
         (
             pb::InverseKinematicsRequest {
                 robot: "paper".into(),
-                base_from_flange: f.base_from_flange.clone(),
+                base_from_flange: f.base_from_flange,
                 alpha: f64::NAN,
                 branch: None,
             },
@@ -254,7 +254,7 @@ async fn malformed_requests_are_invalid_argument_naming_the_field() {
         (
             pb::InverseKinematicsRequest {
                 robot: "paper".into(),
-                base_from_flange: f.base_from_flange.clone(),
+                base_from_flange: f.base_from_flange,
                 alpha: 0.0,
                 branch: Some(8),
             },
@@ -303,7 +303,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
     let arcs = r
         .safe_arcs(pb::SafeArcsRequest {
             robot: "paper".into(),
-            base_from_flange: f.base_from_flange.clone(),
+            base_from_flange: f.base_from_flange,
             world: String::new(),
             options: None,
         })
@@ -326,7 +326,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
     let first = r
         .resolve(pb::ResolveRequest {
             robot: "paper".into(),
-            base_from_flange: f.base_from_flange.clone(),
+            base_from_flange: f.base_from_flange,
             dt: 0.01,
             preferred_alpha: None,
             state: None,
@@ -343,7 +343,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
     let second = r
         .resolve(pb::ResolveRequest {
             robot: "paper".into(),
-            base_from_flange: Some(next_pose.clone()),
+            base_from_flange: Some(next_pose),
             dt: 0.01,
             preferred_alpha: None,
             state: Some(state.clone()),
@@ -364,7 +364,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
             robot: "paper".into(),
             commands: vec![
                 pb::PathPoint {
-                    base_from_flange: f.base_from_flange.clone(),
+                    base_from_flange: f.base_from_flange,
                     dt: 0.01,
                     preferred_alpha: None,
                 },
@@ -390,7 +390,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
     let e = r
         .resolve(pb::ResolveRequest {
             robot: "paper".into(),
-            base_from_flange: f.base_from_flange.clone(),
+            base_from_flange: f.base_from_flange,
             dt: 0.01,
             preferred_alpha: None,
             state: Some(bad),
@@ -404,7 +404,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
     let e = r
         .resolve(pb::ResolveRequest {
             robot: "paper".into(),
-            base_from_flange: f.base_from_flange.clone(),
+            base_from_flange: f.base_from_flange,
             dt: 0.0,
             preferred_alpha: None,
             state: None,
@@ -714,10 +714,10 @@ async fn teleop_survives_bad_commands_in_order_with_twists() {
     let f = fk(&ch, "paper", &Q).await;
     let p0 = f.base_from_flange.unwrap();
     let mut s = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
-    let mut off_unit = p0.clone();
+    let mut off_unit = p0;
     off_unit.rotation.as_mut().unwrap().x += 0.01;
     // Pipelined: all sent before any reply is read.
-    s.send(pose_cmd(1, p0.clone(), 0.01)).await;
+    s.send(pose_cmd(1, p0, 0.01)).await;
     s.send(pose_cmd(2, off_unit, 0.01)).await;
     s.send(pose_cmd(3, shifted(&p0, 0.001), f64::NAN)).await;
     s.send(pb::teleop_request::Msg::Command(pb::TeleopCommand {
@@ -810,7 +810,7 @@ async fn teleop_world_update_mid_stream_is_seen_by_the_next_command() {
     let mut s = Session::open(&ch, start("paper", "shared", &Q))
         .await
         .unwrap();
-    s.send(pose_cmd(1, p0.clone(), 0.01)).await;
+    s.send(pose_cmd(1, p0, 0.01)).await;
     let a = s.solution().await;
     assert_eq!(a.solution.unwrap().diagnostics.unwrap().world_version, v);
     s.send(pb::teleop_request::Msg::WorldUpdate(
@@ -825,7 +825,7 @@ async fn teleop_world_update_mid_stream_is_seen_by_the_next_command() {
         panic!("world_applied expected");
     };
     assert!(ack.error.is_empty() && ack.version > v, "{ack:?}");
-    s.send(pose_cmd(2, p0.clone(), 0.01)).await;
+    s.send(pose_cmd(2, p0, 0.01)).await;
     let b = s.solution().await;
     let d = b.solution.unwrap().diagnostics.unwrap();
     assert_eq!(d.world_version, ack.version);
@@ -869,7 +869,7 @@ async fn teleop_sessions_are_limited_and_freed_on_disconnect() {
     let ch = srv.channel().await;
     let p0 = fk(&ch, "paper", &Q).await.base_from_flange.unwrap();
     let mut s = Session::open(&ch, start("paper", "", &[])).await.unwrap();
-    s.send(pose_cmd(1, p0.clone(), 0.01)).await;
+    s.send(pose_cmd(1, p0, 0.01)).await;
     s.solution().await;
     assert_eq!(srv.service.sessions(), 1);
     let e = Session::open(&ch, start("paper", "", &[]))

@@ -131,12 +131,12 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     let p0 = fk
         .results
         .first()
-        .and_then(|r| r.base_from_flange.clone())
+        .and_then(|r| r.base_from_flange)
         .ok_or("forward kinematics gave no pose")?;
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for _ in 0..s.streams {
-        tasks.push(tokio::spawn(one_stream(ch.clone(), s.clone(), p0.clone())));
+        tasks.push(tokio::spawn(one_stream(ch.clone(), s.clone(), p0)));
     }
     let mut report = BenchReport::default();
     for t in tasks {
@@ -182,11 +182,11 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
             let n = (s.seconds * s.rate).round() as u64;
             let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            let t0 = p0.translation.clone().unwrap_or_default();
+            let t0 = p0.translation.unwrap_or_default();
             for seq in 0..n {
                 tick.tick().await;
                 let phase = 2.0 * std::f64::consts::PI * (seq as f64 * dt) / s.period;
-                let mut p = p0.clone();
+                let mut p = p0;
                 p.translation = Some(pb::Vec3 {
                     x: t0.x,
                     y: t0.y + s.radius * phase.sin(),
