@@ -281,22 +281,8 @@ impl pb::redundancy_server::Redundancy for Handlers {
         let r = request.get_ref();
         self.0.authorize(request.metadata(), Some(&r.robot))?;
         let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
-        let command = Command {
-            base_from_flange: cv::pose("base_from_flange", r.base_from_flange.as_ref())?,
-            dt: positive_dt("dt", r.dt)?,
-            preferred_alpha: r
-                .preferred_alpha
-                .map(|a| cv::finite("preferred_alpha", a))
-                .transpose()?,
-        };
-        let prior = r
-            .state
-            .as_ref()
-            .map(|s| cv::state("state", m, s))
-            .transpose()?;
-        let mut resolver =
-            Resolver::new(m, settings).map_err(|e| Error::invalid("options", e.to_string()))?;
-        resolver.set_state(prior);
+        let command = command_in("", r.base_from_flange.as_ref(), r.dt, r.preferred_alpha)?;
+        let mut resolver = resolver_from(m, settings, r.state.as_ref())?;
         let s = resolver
             .step(&world, &command)
             .map_err(|e| Error::invalid("request", e.to_string()))?;
@@ -323,27 +309,15 @@ impl pb::redundancy_server::Redundancy for Handlers {
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                Ok(Command {
-                    base_from_flange: cv::pose(
-                        &format!("commands[{i}].base_from_flange"),
-                        c.base_from_flange.as_ref(),
-                    )?,
-                    dt: positive_dt(&format!("commands[{i}].dt"), c.dt)?,
-                    preferred_alpha: c
-                        .preferred_alpha
-                        .map(|a| cv::finite(&format!("commands[{i}].preferred_alpha"), a))
-                        .transpose()?,
-                })
+                command_in(
+                    &format!("commands[{i}]."),
+                    c.base_from_flange.as_ref(),
+                    c.dt,
+                    c.preferred_alpha,
+                )
             })
             .collect::<Result<Vec<_>, Error>>()?;
-        let prior = r
-            .state
-            .as_ref()
-            .map(|s| cv::state("state", m, s))
-            .transpose()?;
-        let mut resolver =
-            Resolver::new(m, settings).map_err(|e| Error::invalid("options", e.to_string()))?;
-        resolver.set_state(prior);
+        let mut resolver = resolver_from(m, settings, r.state.as_ref())?;
         let mut solutions = Vec::with_capacity(commands.len());
         for c in &commands {
             let s = resolver
@@ -422,6 +396,36 @@ impl pb::redundancy_server::Redundancy for Handlers {
 }
 
 /// A time step: finite and > 0 seconds.
+/// A resolver command from its message fields; `prefix` (e.g. `commands[3].`) goes before
+/// each field name in errors.
+fn command_in(
+    prefix: &str,
+    pose: Option<&pb::Pose>,
+    dt: Real,
+    preferred_alpha: Option<Real>,
+) -> Result<Command, Error> {
+    Ok(Command {
+        base_from_flange: cv::pose(&format!("{prefix}base_from_flange"), pose)?,
+        dt: positive_dt(&format!("{prefix}dt"), dt)?,
+        preferred_alpha: preferred_alpha
+            .map(|a| cv::finite(&format!("{prefix}preferred_alpha"), a))
+            .transpose()?,
+    })
+}
+
+/// A resolver for a stateless call, continuing from the state the caller passed back.
+fn resolver_from<'m>(
+    m: &'m crate::robot::ArmModel,
+    settings: crate::redundancy::ResolverSettings,
+    state: Option<&pb::SessionState>,
+) -> Result<Resolver<'m>, Error> {
+    let prior = state.map(|s| cv::state("state", m, s)).transpose()?;
+    let mut resolver =
+        Resolver::new(m, settings).map_err(|e| Error::invalid("options", e.to_string()))?;
+    resolver.set_state(prior);
+    Ok(resolver)
+}
+
 pub(crate) fn positive_dt(field: &str, dt: Real) -> Result<Real, Error> {
     if dt.is_finite() && dt > 0.0 {
         Ok(dt)
