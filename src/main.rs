@@ -115,6 +115,12 @@ struct ServeArgs {
     /// Largest message, bytes.
     #[arg(long)]
     max_message_bytes: Option<usize>,
+    /// PEM certificate chain for TLS (with --tls-key; overrides the configuration's [tls]).
+    #[arg(long, value_name = "FILE")]
+    tls_cert: Option<PathBuf>,
+    /// PEM private key for TLS (with --tls-cert).
+    #[arg(long, value_name = "FILE")]
+    tls_key: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -270,8 +276,8 @@ fn run(args: Args) -> Result<(), String> {
 }
 
 fn serve(a: ServeArgs) -> Result<(), String> {
-    use elbowroom::service::config::{LimitsFile, ServeFile};
-    use elbowroom::service::{Service, ServiceConfig};
+    use elbowroom::service::config::{LimitsFile, ServeFile, TlsFile};
+    use elbowroom::service::{Service, ServiceConfig, TlsIdentity};
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -288,6 +294,18 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         .addr
         .or(file.addr.clone())
         .unwrap_or_else(|| "127.0.0.1:50051".into());
+    let flags_tls = TlsFile {
+        cert: a.tls_cert,
+        key: a.tls_key,
+    };
+    let tls_files = match flags_tls.pair("--tls-cert", "--tls-key")? {
+        Some(p) => Some(p),
+        None => file.tls.pair("[tls] cert", "[tls] key")?,
+    };
+    let tls = match &tls_files {
+        Some((c, k)) => Some(TlsIdentity::from_pem_files(c, k)?),
+        None => None,
+    };
     let robots = a.robots.or(file.robots.clone());
     let cat = catalogue(robots.as_ref())?;
     let flags = LimitsFile {
@@ -334,9 +352,17 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             writeln!(out, "listening on {bound}").map_err(|e| e.to_string())?;
             out.flush().map_err(|e| e.to_string())?;
         }
-        tracing::info!(%bound, "elbowroom serving");
+        match &tls_files {
+            Some((cert, key)) => tracing::info!(
+                %bound,
+                cert = %cert.display(),
+                key = %key.display(),
+                "elbowroom serving over TLS"
+            ),
+            None => tracing::info!(%bound, "elbowroom serving (plaintext)"),
+        }
         service
-            .serve(listener, shutdown_signal())
+            .serve_with_tls(listener, tls, shutdown_signal())
             .await
             .map_err(|e| format!("server: {e}"))?;
         tracing::info!("stopped");

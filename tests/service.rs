@@ -1163,3 +1163,221 @@ async fn commands_buffered_ahead_of_the_sessions_do_not_kill_the_connection() {
     assert_eq!((report.missing, report.out_of_order), (0, 0));
     srv.stop().await;
 }
+
+/// A self-signed certificate for `localhost`, written as PEM files under a fresh temporary
+/// directory (generated per run: no key is ever committed). Returns (dir, cert PEM, cert, key).
+fn self_signed_localhost(
+    tag: &str,
+) -> (
+    std::path::PathBuf,
+    String,
+    std::path::PathBuf,
+    std::path::PathBuf,
+) {
+    let ck = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let dir = std::env::temp_dir().join(format!("elbowroom-tls-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cert, key) = (dir.join("server.pem"), dir.join("server.key"));
+    let pem = ck.cert.pem();
+    std::fs::write(&cert, &pem).unwrap();
+    std::fs::write(&key, ck.signing_key.serialize_pem()).unwrap();
+    (dir, pem, cert, key)
+}
+
+#[tokio::test]
+async fn tls_server_answers_a_tls_client_and_refuses_plaintext() {
+    use elbowroom::service::TlsIdentity;
+    use tonic::transport::{Certificate, ClientTlsConfig};
+    let (dir, pem, cert, key) = self_signed_localhost("serve");
+    let tls = TlsIdentity::from_pem_files(&cert, &key).unwrap();
+    let service = Service::new(Catalogue::builtin(), ServiceConfig::default());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop, rx) = oneshot::channel::<()>();
+    let task = tokio::spawn(service.serve_with_tls(listener, Some(tls), async {
+        let _ = rx.await;
+    }));
+
+    let ch = Channel::from_shared(format!("https://{addr}"))
+        .unwrap()
+        .tls_config(
+            ClientTlsConfig::new()
+                .ca_certificate(Certificate::from_pem(&pem))
+                .domain_name("localhost"),
+        )
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let n = RobotsClient::new(ch)
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .robots
+        .len();
+    assert!(n >= 3, "{n}");
+
+    // Plaintext HTTP/2 to the TLS port: the handshake fails, so either connecting or the call does.
+    let plain = tokio::time::timeout(Duration::from_secs(10), async {
+        let ch = Channel::from_shared(format!("http://{addr}"))
+            .unwrap()
+            .connect()
+            .await
+            .map_err(|e| e.to_string())?;
+        RobotsClient::new(ch)
+            .list_robots(pb::ListRobotsRequest {})
+            .await
+            .map_err(|e| e.to_string())
+    })
+    .await
+    .expect("the plaintext attempt ends within 10 s");
+    assert!(
+        plain.is_err(),
+        "a plaintext client got an answer from the TLS port"
+    );
+
+    // A client that does not trust the certificate fails too.
+    let other = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let untrusted = Channel::from_shared(format!("https://{addr}"))
+        .unwrap()
+        .tls_config(
+            ClientTlsConfig::new()
+                .ca_certificate(Certificate::from_pem(other.cert.pem()))
+                .domain_name("localhost"),
+        )
+        .unwrap()
+        .connect()
+        .await;
+    assert!(untrusted.is_err());
+
+    let _ = stop.send(());
+    task.await.unwrap().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn tls_bad_files_are_errors_naming_the_file() {
+    use elbowroom::service::TlsIdentity;
+    let (dir, _pem, cert, key) = self_signed_localhost("bad");
+    let missing = dir.join("missing.key");
+    let e = TlsIdentity::from_pem_files(&cert, &missing).unwrap_err();
+    assert!(e.contains("TLS key") && e.contains("missing.key"), "{e}");
+    let e = TlsIdentity::from_pem_files(&dir.join("missing.pem"), &key).unwrap_err();
+    assert!(
+        e.contains("TLS certificate") && e.contains("missing.pem"),
+        "{e}"
+    );
+    // Malformed PEM: a key file that holds no key, a certificate file that holds garbage.
+    let junk = dir.join("junk.pem");
+    std::fs::write(&junk, "not a pem file\n").unwrap();
+    let e = TlsIdentity::from_pem_files(&cert, &junk).unwrap_err();
+    assert!(e.contains("junk.pem"), "{e}");
+    let e = TlsIdentity::from_pem_files(&junk, &key).unwrap_err();
+    assert!(e.contains("junk.pem"), "{e}");
+    // The certificate given as the key.
+    assert!(TlsIdentity::from_pem_files(&cert, &cert).is_err());
+    // A well-formed key that does not belong to the certificate.
+    let other = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let other_key = dir.join("other.key");
+    std::fs::write(&other_key, other.signing_key.serialize_pem()).unwrap();
+    let e = TlsIdentity::from_pem_files(&cert, &other_key).unwrap_err();
+    assert!(e.contains("other.key"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `elbowroom serve` with a bad TLS set-up exits 1 with a message, never a panic.
+#[test]
+fn serve_subcommand_reports_tls_misconfiguration() {
+    let (dir, _pem, cert, _key) = self_signed_localhost("cli");
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
+            .args(["serve", "--addr", "127.0.0.1:0"])
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(!out.status.success(), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        err
+    };
+    let err = run(&["--tls-cert".as_ref(), cert.as_os_str()]);
+    assert!(err.contains("--tls-key"), "{err}");
+    let missing = dir.join("missing.key");
+    let err = run(&[
+        "--tls-cert".as_ref(),
+        cert.as_os_str(),
+        "--tls-key".as_ref(),
+        missing.as_os_str(),
+    ]);
+    assert!(err.contains("missing.key"), "{err}");
+    let cfg = dir.join("serve.toml");
+    std::fs::write(&cfg, "[tls]\nkey = \"server.key\"\n").unwrap();
+    let err = run(&["--config".as_ref(), cfg.as_os_str()]);
+    assert!(err.contains("[tls] cert"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `elbowroom serve --config` with a `[tls]` table (paths relative to the file) serves TLS,
+/// says so in its log, and stops on SIGTERM.
+#[cfg(unix)]
+#[tokio::test]
+async fn serve_subcommand_serves_tls_from_the_config() {
+    use std::io::BufRead as _;
+    use tonic::transport::{Certificate, ClientTlsConfig};
+    let (dir, pem, _cert, _key) = self_signed_localhost("cli-ok");
+    let cfg = dir.join("serve.toml");
+    std::fs::write(&cfg, "[tls]\ncert = \"server.pem\"\nkey = \"server.key\"\n").unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--config"])
+        .arg(&cfg)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .expect(&line)
+        .to_owned();
+    let ch = Channel::from_shared(format!("https://{addr}"))
+        .unwrap()
+        .tls_config(
+            ClientTlsConfig::new()
+                .ca_certificate(Certificate::from_pem(&pem))
+                .domain_name("localhost"),
+        )
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let listed = RobotsClient::new(ch)
+        .list_robots(pb::ListRobotsRequest {})
+        .await;
+    let ok = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    assert!(listed.unwrap().into_inner().robots.len() >= 3);
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(10) {
+            let _ = child.kill();
+            panic!("server did not stop within 10 s of SIGTERM");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert!(status.success(), "{status:?}");
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(err.contains("serving over TLS"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -21,6 +21,10 @@
 //! [tokens]                        # bearer tokens → robots they may use ("*" = all);
 //! "s3cret-operator" = ["paper"]    # none: no authentication
 //! "s3cret-admin" = ["*"]
+//!
+//! [tls]                           # both or neither; none: plaintext
+//! cert = "server.pem"             # PEM certificate chain, leaf first
+//! key = "server.key"              # PEM private key (PKCS#8, PKCS#1 or SEC1)
 //! ```
 
 use std::collections::BTreeMap;
@@ -50,6 +54,43 @@ pub struct ServeFile {
     /// Bearer token → robots it may use (`"*"` for all).
     #[serde(default)]
     pub tokens: BTreeMap<String, Vec<String>>,
+    /// TLS certificate and key files.
+    #[serde(default)]
+    pub tls: TlsFile,
+}
+
+/// `[tls]`: PEM files of the server's identity; both or neither.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TlsFile {
+    /// PEM certificate chain, leaf first.
+    pub cert: Option<PathBuf>,
+    /// PEM private key.
+    pub key: Option<PathBuf>,
+}
+
+impl TlsFile {
+    /// The (certificate, key) pair, `None` for neither.
+    ///
+    /// # Errors
+    /// A message naming the missing key when only one of the two is given; `cert_name` and
+    /// `key_name` spell the keys as the caller does (e.g. `"[tls] key"` or `"--tls-key"`).
+    pub fn pair(
+        &self,
+        cert_name: &str,
+        key_name: &str,
+    ) -> Result<Option<(PathBuf, PathBuf)>, String> {
+        match (&self.cert, &self.key) {
+            (Some(c), Some(k)) => Ok(Some((c.clone(), k.clone()))),
+            (None, None) => Ok(None),
+            (Some(_), None) => Err(format!(
+                "{cert_name} is set but {key_name} is not: give both or neither"
+            )),
+            (None, Some(_)) => Err(format!(
+                "{key_name} is set but {cert_name} is not: give both or neither"
+            )),
+        }
+    }
 }
 
 /// `[limits]`: each key overrides one field of [`Limits`].
@@ -129,6 +170,9 @@ impl ServeFile {
         for p in f.worlds.values_mut() {
             *p = dir.join(&*p);
         }
+        for p in [&mut f.tls.cert, &mut f.tls.key].into_iter().flatten() {
+            *p = dir.join(&*p);
+        }
         Ok(f)
     }
 }
@@ -143,5 +187,33 @@ mod tests {
             toml::from_str("addr = \"127.0.0.1:0\"\n[limits]\nmax_sessions = 3\n").unwrap();
         assert_eq!(f.limits.apply(Limits::default()).max_sessions, 3);
         assert!(toml::from_str::<ServeFile>("adress = \"x\"").is_err());
+    }
+
+    #[test]
+    fn tls_paths_are_relative_to_the_file_and_come_in_pairs() {
+        let dir = std::env::temp_dir().join(format!("elbowroom-tls-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("serve.toml");
+        std::fs::write(
+            &path,
+            "[tls]\ncert = \"server.pem\"\nkey = \"server.key\"\n",
+        )
+        .unwrap();
+        let f = ServeFile::load(&path).unwrap();
+        let (c, k) = f.tls.pair("[tls] cert", "[tls] key").unwrap().unwrap();
+        assert_eq!((c, k), (dir.join("server.pem"), dir.join("server.key")));
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let only_cert: ServeFile = toml::from_str("[tls]\ncert = \"a.pem\"\n").unwrap();
+        let e = only_cert.tls.pair("[tls] cert", "[tls] key").unwrap_err();
+        assert!(e.contains("[tls] key"), "{e}");
+        let only_key = TlsFile {
+            cert: None,
+            key: Some("k".into()),
+        };
+        let e = only_key.pair("--tls-cert", "--tls-key").unwrap_err();
+        assert!(e.contains("--tls-cert"), "{e}");
+        assert_eq!(TlsFile::default().pair("a", "b").unwrap(), None);
+        assert!(toml::from_str::<ServeFile>("[tls]\ncrt = \"x\"").is_err());
     }
 }

@@ -83,6 +83,60 @@ pub struct ServiceConfig {
     pub resolver: ResolverSettings,
 }
 
+/// The server's TLS identity: a certificate chain and its private key, read from PEM files
+/// and checked when loaded, so a bad file stops start-up with a message instead of failing
+/// the first handshake.
+#[derive(Debug, Clone)]
+pub struct TlsIdentity {
+    identity: tonic::transport::Identity,
+}
+
+impl TlsIdentity {
+    /// Reads and checks the PEM certificate chain `cert` and private key `key`.
+    ///
+    /// # Errors
+    /// A message naming the file that cannot be read, or both files when rustls rejects them
+    /// (no certificate, no key, malformed PEM).
+    pub fn from_pem_files(cert: &std::path::Path, key: &std::path::Path) -> Result<Self, String> {
+        let read = |what: &str, p: &std::path::Path| {
+            std::fs::read(p).map_err(|e| format!("TLS {what} {}: {e}", p.display()))
+        };
+        let (c, k) = (read("certificate", cert)?, read("key", key)?);
+        Self::from_pem(c, k).map_err(|e| {
+            format!(
+                "TLS certificate {} / key {}: {e}",
+                cert.display(),
+                key.display()
+            )
+        })
+    }
+
+    /// Checks a PEM certificate chain and private key given in memory.
+    ///
+    /// # Errors
+    /// rustls's reason for rejecting them.
+    pub fn from_pem(cert: impl AsRef<[u8]>, key: impl AsRef<[u8]>) -> Result<Self, String> {
+        let identity = tonic::transport::Identity::from_pem(cert, key);
+        // Building the acceptor parses both PEMs and pairs the key with the certificate.
+        tonic::transport::Server::builder()
+            .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity.clone()))
+            .map_err(|e| error_chain(&e))?;
+        Ok(TlsIdentity { identity })
+    }
+}
+
+/// `e` and its sources, `: `-separated (tonic's transport error alone says only "transport error").
+fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(c) = src {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        src = c.source();
+    }
+    s
+}
+
 /// One named world: the current snapshot and a writers' lock.
 #[derive(Debug, Default)]
 pub(crate) struct WorldEntry {
@@ -323,6 +377,26 @@ impl Service {
         listener: TcpListener,
         shutdown: impl Future<Output = ()> + Send,
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        self.serve_with_tls(listener, None, shutdown).await
+    }
+
+    /// [`Service::serve`], over TLS when `tls` is given (HTTP/2 negotiated by ALPN; plaintext
+    /// clients fail their handshake).
+    ///
+    /// # Errors
+    /// As [`Service::serve`], or a TLS identity rustls rejects.
+    pub async fn serve_with_tls(
+        self,
+        listener: TcpListener,
+        tls: Option<TlsIdentity>,
+        shutdown: impl Future<Output = ()> + Send,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        let mut builder = tonic::transport::Server::builder();
+        if let Some(tls) = tls {
+            builder = builder
+                .tls_config(tonic::transport::ServerTlsConfig::new().identity(tls.identity))?;
+            tracing::info!("TLS on: clients must connect with https");
+        }
         let max = self.state.config.limits.max_message_bytes;
         let (reporter, health) = tonic_health::server::health_reporter();
         reporter
@@ -352,7 +426,7 @@ impl Service {
                     .max_encoding_message_size(max)
             };
         }
-        tonic::transport::Server::builder()
+        builder
             // h2 sends GOAWAY(ENHANCE_YOUR_CALM, "too_many_data_frames") once the small DATA
             // frames buffered on a connection cost more than half its window (each frame under
             // 256 B counts as 256 B). Teleop commands are ~100 B, so a client running ahead of
