@@ -7,7 +7,7 @@
 use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use elbowroom::kinematics::{Branch, IkTarget, forward_kinematics};
+use elbowroom::kinematics::{IkTarget, forward_kinematics};
 use elbowroom::math::{JointVector, Pose, Vec3};
 use elbowroom::redundancy::{
     Command, JointLimitSettings, PathSettings, Plane, Resolver, ResolverSettings,
@@ -151,7 +151,6 @@ fn resolver(c: &mut Criterion) {
             BatchSize::SmallInput,
         )
     });
-    let _ = Branch::ALL;
     g.finish();
 }
 

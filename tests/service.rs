@@ -928,18 +928,14 @@ async fn teleop_two_robots_at_once() {
     srv.stop().await;
 }
 
-/// `elbowroom serve --addr 127.0.0.1:0` prints its address, answers, and exits 0 on SIGTERM.
+/// Starts the real binary as `serve --addr 127.0.0.1:0 --config CFG` and reads the bound address
+/// from its first stdout line.
 #[cfg(unix)]
-#[tokio::test]
-async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
+fn spawn_serve(cfg: &std::path::Path) -> (std::process::Child, String) {
     use std::io::BufRead as _;
-    let dir = std::env::temp_dir().join(format!("elbowroom-serve-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let cfg = dir.join("serve.toml");
-    std::fs::write(&cfg, "[limits]\nmax_sessions = 1\n").unwrap();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
         .args(["serve", "--addr", "127.0.0.1:0", "--config"])
-        .arg(&cfg)
+        .arg(cfg)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -953,6 +949,18 @@ async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
         .strip_prefix("listening on ")
         .expect(&line)
         .to_owned();
+    (child, addr)
+}
+
+/// `elbowroom serve --addr 127.0.0.1:0` prints its address, answers, and exits 0 on SIGTERM.
+#[cfg(unix)]
+#[tokio::test]
+async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
+    let dir = std::env::temp_dir().join(format!("elbowroom-serve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("serve.toml");
+    std::fs::write(&cfg, "[limits]\nmax_sessions = 1\n").unwrap();
+    let (mut child, addr) = spawn_serve(&cfg);
     let ch = Channel::from_shared(format!("http://{addr}"))
         .unwrap()
         .connect()
@@ -1323,27 +1331,11 @@ fn serve_subcommand_reports_tls_misconfiguration() {
 #[cfg(unix)]
 #[tokio::test]
 async fn serve_subcommand_serves_tls_from_the_config() {
-    use std::io::BufRead as _;
     use tonic::transport::{Certificate, ClientTlsConfig};
     let (dir, pem, _cert, _key) = self_signed_localhost("cli-ok");
     let cfg = dir.join("serve.toml");
     std::fs::write(&cfg, "[tls]\ncert = \"server.pem\"\nkey = \"server.key\"\n").unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--config"])
-        .arg(&cfg)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .expect(&line)
-        .to_owned();
+    let (mut child, addr) = spawn_serve(&cfg);
     let ch = Channel::from_shared(format!("https://{addr}"))
         .unwrap()
         .tls_config(

@@ -127,7 +127,7 @@ pub fn manipulability(j: &Jacobian7) -> Real {
 mod tests {
     use super::*;
     use crate::kinematics::{base_from_tool, elbow_angle};
-    use crate::math::{PI, angle_diff};
+    use crate::math::angle_diff;
     use crate::robot::{PRESET_NAMES, preset};
 
     #[test]
@@ -167,7 +167,6 @@ mod tests {
                     );
                 }
                 assert!(condition_number(&j) >= 1.0);
-                let _ = PI;
             }
         }
     }

@@ -8,7 +8,7 @@ use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
 use crate::qp::{PathProblem, PathQpSettings, QpStatus, solve_path_qp};
 use crate::redundancy::joint_limits::joint_limit_arcs;
 use crate::redundancy::resolver::{
-    ARC_INSET, MinClearance, Outcome, ResolveError, ResolverSettings,
+    ARC_INSET, MinClearance, Outcome, ResolveError, ResolverSettings, min_link_clearance,
 };
 use crate::redundancy::{ArcSet, PlaneArcs, plane_safe_arcs};
 use crate::robot::ArmModel;
@@ -70,30 +70,6 @@ struct Prepared {
     tool: Vec3,
     fixed_unsafe: bool,
     plane_set: ArcSet,
-}
-
-fn min_clearance(
-    model: &ArmModel,
-    world: &World,
-    target: &IkTarget,
-    alpha: Real,
-    tool: &Vec3,
-    buf: &mut Vec<crate::world::PairClearance>,
-) -> Option<MinClearance> {
-    if world.scene().is_empty() {
-        return None;
-    }
-    let c = &target.circle;
-    let e = c.point(alpha);
-    let links = LinkCapsules::from_points(model, &c.shoulder, &e, &c.wrist, tool);
-    buf.clear();
-    clearance_into(world.scene(), &links, Real::INFINITY, buf)
-        .min
-        .map(|p| MinClearance {
-            value: p.value,
-            link: p.link,
-            obstacle: p.obstacle,
-        })
 }
 
 /// Plans the elbow angle over a whole path of `(base_from_flange, dt)` commands (`dt` in
@@ -230,7 +206,7 @@ pub fn plan_path(
         for j in 0..k {
             let a = grid(j);
             if s.contains(a)
-                && min_clearance(model, world, t, a, &prepared[i].tool, &mut buf)
+                && min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
                     .is_none_or(|c| c.value >= d_min)
             {
                 feasible[i * k + j] = true;
@@ -417,12 +393,12 @@ pub fn plan_path(
             // The QP answer between samples may graze an obstacle: check, else keep the DP sample
             // (which was checked).
             let mut a = wrap_angle(alphas[idx]);
-            let mut c = min_clearance(model, world, t, a, &tool, &mut buf);
+            let mut c = min_link_clearance(model, world, &t.circle, a, &tool, &mut buf);
             if c.is_some_and(|c| c.value < d_min)
                 || !safe[i].as_ref().is_some_and(|s| s.contains(a))
             {
                 a = dp_alpha[i];
-                c = min_clearance(model, world, t, a, &tool, &mut buf);
+                c = min_link_clearance(model, world, &t.circle, a, &tool, &mut buf);
             }
             let q = t.solve_branch(model, a, branch).q;
             let outcome = if !model.within_limits(&q) {

@@ -367,6 +367,32 @@ pub struct Command {
     pub preferred_alpha: Option<Real>,
 }
 
+/// The exact smallest link–obstacle clearance with the elbow at `alpha` on `circle` (every
+/// pair, no influence cut-off), `None` without obstacles; `buf` is scratch space reused across
+/// calls. The independent check of both the online resolver and the path planner.
+pub(crate) fn min_link_clearance(
+    model: &ArmModel,
+    world: &World,
+    circle: &ElbowCircle,
+    alpha: Real,
+    tool: &Vec3,
+    buf: &mut Vec<PairClearance>,
+) -> Option<MinClearance> {
+    if world.scene().is_empty() {
+        return None;
+    }
+    let e = circle.point(alpha);
+    let links = LinkCapsules::from_points(model, &circle.shoulder, &e, &circle.wrist, tool);
+    buf.clear();
+    clearance_into(world.scene(), &links, Real::INFINITY, buf)
+        .min
+        .map(|p| MinClearance {
+            value: p.value,
+            link: p.link,
+            obstacle: p.obstacle,
+        })
+}
+
 /// Removes the rows that never fall below another row over `[−reach, reach]` around the
 /// linearisation point: only the lower envelope reaches the epigraph (and a dominated clearance
 /// row's `≥ d_min` is implied by the row below it), so the QP keeps its optimum with fewer rows.
@@ -456,13 +482,11 @@ impl<'m> Resolver<'m> {
 
     /// The world's planes in the base frame, recomputed every step into a reused buffer (a
     /// cache keyed on the version alone confused two worlds built with the same version).
-    fn refresh_planes(&mut self, world: &World) {
-        {
-            self.planes_base.clear();
-            let wb = self.model.world_from_base();
-            self.planes_base
-                .extend(world.planes().iter().map(|p| plane_in_base(p, wb)));
-        }
+    fn map_planes(&mut self, world: &World) {
+        self.planes_base.clear();
+        let wb = self.model.world_from_base();
+        self.planes_base
+            .extend(world.planes().iter().map(|p| plane_in_base(p, wb)));
     }
 
     fn hold(&self, outcome: Outcome, diagnostics: Diagnostics) -> Solution {
@@ -560,8 +584,6 @@ impl<'m> Resolver<'m> {
         }));
     }
 
-    /// The exact minimum clearance of the links at `alpha` (every pair, no influence cut-off
-    /// beyond what cannot be the minimum).
     fn exact_min_clearance(
         &mut self,
         world: &World,
@@ -569,19 +591,14 @@ impl<'m> Resolver<'m> {
         alpha: Real,
         tool: &Vec3,
     ) -> Option<MinClearance> {
-        if world.scene().is_empty() {
-            return None;
-        }
-        let e = circle.point(alpha);
-        let links =
-            LinkCapsules::from_points(self.model, &circle.shoulder, &e, &circle.wrist, tool);
-        self.exact_pairs.clear();
-        let summary = clearance_into(world.scene(), &links, Real::INFINITY, &mut self.exact_pairs);
-        summary.min.map(|p| MinClearance {
-            value: p.value,
-            link: p.link,
-            obstacle: p.obstacle,
-        })
+        min_link_clearance(
+            self.model,
+            world,
+            circle,
+            alpha,
+            tool,
+            &mut self.exact_pairs,
+        )
     }
 
     /// The branch and starting angle for a session with no state: over every branch, the safe
@@ -663,7 +680,7 @@ impl<'m> Resolver<'m> {
                 "preferred_alpha must be finite".into(),
             ));
         }
-        self.refresh_planes(world);
+        self.map_planes(world);
         // Rate and speed limits apply over this step's dt: a held step leaves the robot where
         // it was, so the motion to the next configuration still happens within one dt.
         let span = dt;
