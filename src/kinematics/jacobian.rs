@@ -133,6 +133,9 @@ mod tests {
     #[test]
     fn matches_central_differences() {
         let h = 1e-6;
+        // The α_E row is zero (undefined) only at singular configurations; most of the pool
+        // must really be compared, or the test would pass vacuously.
+        let mut compared = 0;
         for name in PRESET_NAMES {
             let m = preset(name).unwrap();
             for k in 0..100 {
@@ -141,6 +144,7 @@ mod tests {
                 if j.row(6).norm() == 0.0 {
                     continue;
                 }
+                compared += 1;
                 for i in 0..7 {
                     let mut qp = q;
                     let mut qm = q;
@@ -169,5 +173,6 @@ mod tests {
                 assert!(condition_number(&j) >= 1.0);
             }
         }
+        assert!(compared >= 290, "only {compared} of 300 configurations compared");
     }
 }
