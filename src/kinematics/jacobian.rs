@@ -173,6 +173,9 @@ mod tests {
                 assert!(condition_number(&j) >= 1.0);
             }
         }
-        assert!(compared >= 290, "only {compared} of 300 configurations compared");
+        assert!(
+            compared >= 290,
+            "only {compared} of 300 configurations compared"
+        );
     }
 }
