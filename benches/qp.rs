@@ -1,4 +1,5 @@
-//! Elbow QP per cycle (in-place update vs a fresh solver per call) and the path QP at N = 1000.
+//! Elbow QP per cycle (Clarabel with in-place updates vs a fresh solver per call, and the default
+//! closed-form candidate with its KKT certificate first) and the path QP at N = 1000.
 //!
 //! Each bench cycles through a seeded pool of 128 problems built outside the timed loop.
 
@@ -142,7 +143,11 @@ fn path_pool(n: usize, count: usize) -> Vec<Path> {
 }
 
 fn bench_elbow(c: &mut Criterion) {
-    let settings = QpSettings::default();
+    // Clarabel on every problem; the default (closed-form candidate first) is benched last.
+    let settings = QpSettings {
+        certify_first: false,
+        ..QpSettings::default()
+    };
     let pool = elbow_pool();
     let mut qp = ElbowQp::new(settings).expect("default settings are valid");
     for p in &pool {
@@ -199,6 +204,19 @@ fn bench_elbow(c: &mut Criterion) {
         b.iter(|| {
             i = (i + 1) % POOL;
             let mut qp = ElbowQp::new(settings).unwrap();
+            black_box(qp.solve(black_box(&pool[i].view())).unwrap())
+        })
+    });
+    let mut qp = ElbowQp::new(QpSettings::default()).expect("default settings are valid");
+    let certified = pool
+        .iter()
+        .filter(|p| qp.solve(&p.view()).unwrap().certified)
+        .count();
+    eprintln!("elbow_qp/certify_first: {certified} of {POOL} pool problems certified");
+    let mut i = 0;
+    c.bench_function("elbow_qp/certify_first", |b| {
+        b.iter(|| {
+            i = (i + 1) % POOL;
             black_box(qp.solve(black_box(&pool[i].view())).unwrap())
         })
     });

@@ -4,6 +4,14 @@
 //! (DESIGN.md §3, "The QP" and "Paths"). Both are solved by Clarabel's interior-point method;
 //! callers only ever see the plain-data problems, settings, outcomes and errors defined here.
 //!
+//! The per-cycle QP first tries a closed-form candidate ([`QpSettings::certify_first`], on by
+//! default): with the epigraphs on their lowest rows it is a convex piecewise quadratic in δ
+//! alone, so the optimum usually follows from one or two pieces. The candidate is returned only
+//! with a proof — the KKT conditions hold to 1e-9, which for a strictly convex QP makes it the
+//! unique optimum — and otherwise Clarabel solves the same QP. It exists because a Clarabel
+//! solve of this 2–3 variable QP costs ~100 k instructions, about 40 % of them in its
+//! always-on timers, which alone is most of a 20 µs control-cycle budget.
+//!
 //! # The per-cycle elbow QP ([`ElbowQp`])
 //!
 //! Variables x = (δ, m, c): δ = α − α_c, the offset (radians) from the continuity angle α_c, so
@@ -47,6 +55,8 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus,
 };
+
+use smallvec::SmallVec;
 
 use crate::math::Real;
 
@@ -280,10 +290,19 @@ pub struct QpSettings {
     pub w_clearance: Real,
     /// ε: the tiny diagonal ε(δ² + m² + c²) that makes P positive definite (> 0, ≤ 1e-2).
     pub regularisation: Real,
-    /// Joint-margin rows the workspace holds (≥ 1); 14 covers both limits of 7 joints.
+    /// Joint-margin rows the workspace holds; 14 covers both limits of 7 joints. With 0 the
+    /// workspace takes no margin rows and leaves the m variable out.
     pub margin_rows: usize,
-    /// Clearance rows the workspace holds (≥ 1); one per link–obstacle pair in range.
+    /// Clearance rows the workspace holds, one per link–obstacle pair in range. With 0 the
+    /// workspace takes no clearance rows and leaves the c variable out.
     pub clearance_rows: usize,
+    /// Try the closed-form candidate first: the QP is one-dimensional in δ once the epigraphs
+    /// sit on their lowest rows, so its optimum usually follows from the piece of the lower
+    /// envelope it lies on. The candidate is returned only if it satisfies the KKT conditions
+    /// (primal feasibility, stationarity, non-negative multipliers) to 1e-9, which for this
+    /// strictly convex QP proves it is the unique optimum; otherwise Clarabel solves the QP.
+    /// Off, Clarabel solves every problem that has rows.
+    pub certify_first: bool,
     /// Interior-point knobs.
     pub solver: SolverSettings,
 }
@@ -291,6 +310,7 @@ pub struct QpSettings {
 impl Default for QpSettings {
     fn default() -> Self {
         Self {
+            certify_first: true,
             w_smooth: 1.0,
             w_pref: 0.1,
             w_margin: 0.1,
@@ -327,9 +347,9 @@ impl QpSettings {
             ("margin_rows", self.margin_rows),
             ("clearance_rows", self.clearance_rows),
         ] {
-            if !(1..=MAX_ROWS).contains(&v) {
+            if v > MAX_ROWS {
                 return Err(bad_settings(format!(
-                    "{name} = {v} must be in 1..={MAX_ROWS}"
+                    "{name} = {v} must be in 0..={MAX_ROWS}"
                 )));
             }
         }
@@ -573,13 +593,21 @@ pub struct QpSolution {
     pub clearance: Real,
     /// The true objective at the solution (see the module docs), NaN if there is none.
     pub objective: Real,
-    /// Interior-point iterations taken.
+    /// Interior-point iterations taken (0 when `certified`).
     pub iterations: u32,
     /// How the solve ended.
     pub status: QpStatus,
+    /// `true` when the optimum was found in closed form and proved optimal by the KKT conditions
+    /// (see [`QpSettings::certify_first`]), with no interior-point solve.
+    pub certified: bool,
 }
 
-/// Row layout of the elbow QP's constraint matrix.
+/// Row and column layout of the elbow QP. A workspace with no margin rows (`km = 0`) has no m
+/// column and no margin cap row, and one with no clearance rows (`kc = 0`) no c column, no
+/// clearance, d_min or cap rows: an absent epigraph is decoupled from δ and sits at
+/// `min(cap, w / 2ε)`, so leaving it out changes no answer and makes each interior-point
+/// iteration cheaper (the obstacle-free step solves a 2-variable, 4-row QP instead of a
+/// 3-variable, 7-row one).
 #[derive(Debug, Clone, Copy)]
 struct ElbowLayout {
     km: usize,
@@ -587,7 +615,16 @@ struct ElbowLayout {
 }
 
 impl ElbowLayout {
-    const N: usize = 3;
+    /// Variables: δ, then m if `km > 0`, then c if `kc > 0`.
+    fn n(&self) -> usize {
+        1 + usize::from(self.km > 0) + usize::from(self.kc > 0)
+    }
+    fn m_col(&self) -> Option<usize> {
+        (self.km > 0).then_some(1)
+    }
+    fn c_col(&self) -> Option<usize> {
+        (self.kc > 0).then(|| 1 + usize::from(self.km > 0))
+    }
     fn margin_row(&self, i: usize) -> usize {
         2 + i
     }
@@ -597,14 +634,14 @@ impl ElbowLayout {
     fn d_min_row(&self, j: usize) -> usize {
         2 + self.km + self.kc + j
     }
-    fn margin_cap_row(&self) -> usize {
-        2 + self.km + 2 * self.kc
+    fn margin_cap_row(&self) -> Option<usize> {
+        (self.km > 0).then_some(2 + self.km + 2 * self.kc)
     }
-    fn clearance_cap_row(&self) -> usize {
-        self.margin_cap_row() + 1
+    fn clearance_cap_row(&self) -> Option<usize> {
+        (self.kc > 0).then(|| 2 + self.km + 2 * self.kc + usize::from(self.km > 0))
     }
     fn rows(&self) -> usize {
-        self.clearance_cap_row() + 1
+        2 + self.km + 2 * self.kc + usize::from(self.km > 0) + usize::from(self.kc > 0)
     }
     /// Nonzeros in column δ: the two box rows, every margin, clearance and d_min row.
     fn delta_nnz(&self) -> usize {
@@ -613,20 +650,17 @@ impl ElbowLayout {
 
     fn p_matrix(&self, s: &QpSettings) -> CscMatrix<Real> {
         let eps = s.regularisation;
-        CscMatrix::new(
-            Self::N,
-            Self::N,
-            vec![0, 1, 2, 3],
-            vec![0, 1, 2],
-            vec![2.0 * (s.w_smooth + s.w_pref + eps), 2.0 * eps, 2.0 * eps],
-        )
+        let n = self.n();
+        let mut diag = vec![2.0 * eps; n];
+        diag[0] = 2.0 * (s.w_smooth + s.w_pref + eps);
+        CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), diag)
     }
 
     /// The constraint matrix pattern with the given δ-column values (length `delta_nnz`).
     fn a_matrix(&self, delta_col: &[Real]) -> CscMatrix<Real> {
         debug_assert_eq!(delta_col.len(), self.delta_nnz());
         let n0 = self.delta_nnz();
-        let mut colptr = Vec::with_capacity(4);
+        let mut colptr = Vec::with_capacity(self.n() + 1);
         let mut rowval = Vec::with_capacity(n0 + self.km + self.kc + 2);
         let mut nzval = Vec::with_capacity(rowval.capacity());
         // Column δ: rows 0 (δ ≤ hi), 1 (−δ ≤ −lo), then margin, clearance and d_min rows, which
@@ -635,17 +669,21 @@ impl ElbowLayout {
         rowval.extend(0..n0);
         nzval.extend_from_slice(delta_col);
         // Column m: the margin rows and the margin cap.
-        colptr.push(rowval.len());
-        rowval.extend((0..self.km).map(|i| self.margin_row(i)));
-        rowval.push(self.margin_cap_row());
-        nzval.extend(std::iter::repeat_n(1.0, self.km + 1));
+        if let Some(cap) = self.margin_cap_row() {
+            colptr.push(rowval.len());
+            rowval.extend((0..self.km).map(|i| self.margin_row(i)));
+            rowval.push(cap);
+            nzval.extend(std::iter::repeat_n(1.0, self.km + 1));
+        }
         // Column c: the clearance rows and the clearance cap.
+        if let Some(cap) = self.clearance_cap_row() {
+            colptr.push(rowval.len());
+            rowval.extend((0..self.kc).map(|j| self.clearance_row(j)));
+            rowval.push(cap);
+            nzval.extend(std::iter::repeat_n(1.0, self.kc + 1));
+        }
         colptr.push(rowval.len());
-        rowval.extend((0..self.kc).map(|j| self.clearance_row(j)));
-        rowval.push(self.clearance_cap_row());
-        nzval.extend(std::iter::repeat_n(1.0, self.kc + 1));
-        colptr.push(rowval.len());
-        CscMatrix::new(self.rows(), Self::N, colptr, rowval, nzval)
+        CscMatrix::new(self.rows(), self.n(), colptr, rowval, nzval)
     }
 
     /// Writes the δ-column of A (`a`, the first `delta_nnz` nonzeros), b and q for `p`, which
@@ -702,11 +740,15 @@ impl ElbowLayout {
                 }
             }
         }
-        b[self.margin_cap_row()] = p.margin_cap;
-        b[self.clearance_cap_row()] = p.clearance_cap;
         q[0] = -2.0 * s.w_pref * p.delta_pref;
-        q[1] = -s.w_margin;
-        q[2] = -s.w_clearance;
+        if let (Some(r), Some(c)) = (self.margin_cap_row(), self.m_col()) {
+            b[r] = p.margin_cap;
+            q[c] = -s.w_margin;
+        }
+        if let (Some(r), Some(c)) = (self.clearance_cap_row(), self.c_col()) {
+            b[r] = p.clearance_cap;
+            q[c] = -s.w_clearance;
+        }
     }
 
     /// The δ-column values, b and q of a neutral problem of unit scale, used to set the workspace
@@ -714,7 +756,7 @@ impl ElbowLayout {
     fn neutral(&self) -> (Vec<Real>, Vec<Real>, Vec<Real>) {
         let mut a = vec![1.0; self.delta_nnz()];
         a[1] = -1.0;
-        (a, vec![1.0; self.rows()], vec![0.0; Self::N])
+        (a, vec![1.0; self.rows()], vec![0.0; self.n()])
     }
 }
 
@@ -804,6 +846,11 @@ impl ElbowQp {
         if problem.margins.is_empty() && problem.clearances.is_empty() {
             return Ok(unconstrained_elbow(&self.settings, problem));
         }
+        if self.settings.certify_first
+            && let Some(sol) = certified_elbow(&self.settings, &self.layout, problem)
+        {
+            return Ok(sol);
+        }
         let n0 = self.layout.delta_nnz();
         self.layout.fill(
             &self.settings,
@@ -816,12 +863,18 @@ impl ElbowQp {
         self.solver.update_b(&self.b).map_err(solver_error)?;
         self.solver.update_q(&self.q).map_err(solver_error)?;
         self.solver.solve();
-        Ok(elbow_solution(&self.settings, problem, &self.solver))
+        Ok(elbow_solution(
+            &self.settings,
+            &self.layout,
+            problem,
+            &self.solver,
+        ))
     }
 }
 
-/// Solves one elbow QP with a solver set up for it alone (no reuse). Same answers as
-/// [`ElbowQp::solve`] to the solver tolerances; slower per call. For comparisons and one-off use.
+/// Solves one elbow QP with Clarabel, set up for it alone (no reuse, no closed-form candidate).
+/// Same answers as [`ElbowQp::solve`] to the solver tolerances; slower per call. For comparisons
+/// and one-off use.
 ///
 /// # Errors
 /// As [`ElbowQp::new`] and [`ElbowQp::solve`].
@@ -841,7 +894,7 @@ pub fn solve_elbow_qp(
     let a = layout.a_matrix(&delta_col);
     let mut solver = build_solver(&p, &q, &a, &b, settings.solver)?;
     solver.solve();
-    Ok(elbow_solution(settings, problem, &solver))
+    Ok(elbow_solution(settings, &layout, problem, &solver))
 }
 
 /// The elbow QP when no margin or clearance row is present: the epigraphs decouple (each sits
@@ -861,12 +914,13 @@ fn unconstrained_elbow(settings: &QpSettings, p: &ElbowProblem<'_>) -> QpSolutio
             objective: Real::NAN,
             iterations: 0,
             status: QpStatus::PrimalInfeasible,
+            certified: false,
         };
     }
     let eps = s.regularisation;
     let delta = (s.w_pref * p.delta_pref / (s.w_smooth + s.w_pref + eps)).clamp(lo, hi);
-    let margin = p.margin_cap.min(s.w_margin / (2.0 * eps));
-    let clearance = p.clearance_cap.min(s.w_clearance / (2.0 * eps));
+    let margin = decoupled_epigraph(p.margin_cap, s.w_margin, eps);
+    let clearance = decoupled_epigraph(p.clearance_cap, s.w_clearance, eps);
     QpSolution {
         delta,
         margin,
@@ -874,11 +928,277 @@ fn unconstrained_elbow(settings: &QpSettings, p: &ElbowProblem<'_>) -> QpSolutio
         objective: p.objective(settings, delta, margin, clearance),
         iterations: 0,
         status: QpStatus::Solved,
+        certified: true,
     }
+}
+
+/// Which constraint holds an epigraph variable (m or c) for a given δ: one of its rows, its cap,
+/// or neither (it rests at `w / 2ε`, below the cap and every row).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Holder {
+    Row(usize),
+    Cap,
+    Free,
+}
+
+/// One epigraph of the elbow QP, for the closed-form candidate.
+struct Epigraph<'a> {
+    rows: &'a [LinearRow],
+    cap: Real,
+    w: Real,
+}
+
+impl Epigraph<'_> {
+    /// The holder at `delta` and the epigraph's value there as `u + g δ` on that holder: the
+    /// optimum of `−w v + ε v²` under `v ≤ cap` and `v ≤` every row.
+    fn at(&self, delta: Real, delta_0: Real, eps: Real) -> (Holder, Real, Real) {
+        let rest = self.w / (2.0 * eps);
+        let mut best = if self.cap <= rest {
+            (Holder::Cap, self.cap, 0.0)
+        } else {
+            (Holder::Free, rest, 0.0)
+        };
+        let mut level = best.1;
+        for (i, r) in self.rows.iter().enumerate() {
+            let v = r.at(delta, delta_0);
+            if v < level {
+                level = v;
+                best = (Holder::Row(i), r.value - r.slope * delta_0, r.slope);
+            }
+        }
+        best
+    }
+
+    /// `(u, g)` of the value `u + g δ` on `holder`.
+    fn form(&self, holder: Holder, delta_0: Real, eps: Real) -> (Real, Real) {
+        match holder {
+            Holder::Row(i) => {
+                let r = self.rows[i];
+                (r.value - r.slope * delta_0, r.slope)
+            }
+            Holder::Cap => (self.cap, 0.0),
+            Holder::Free => (self.w / (2.0 * eps), 0.0),
+        }
+    }
+}
+
+/// The elbow QP's optimum in closed form, when it can be proved: reduced to δ, the objective is
+/// a convex piecewise quadratic whose pieces are the holders of m and c (see [`Holder`]). Starting
+/// at δ_0, the piece's stationary point (clamped to the feasible interval) is taken while it
+/// stays on its piece; a step that bounces between two pieces puts the optimum on their kink.
+/// The candidate is returned only if [`kkt_certifies`] accepts it; `None` hands the problem to
+/// Clarabel (no candidate, degenerate active sets, infeasible problems).
+fn certified_elbow(
+    settings: &QpSettings,
+    layout: &ElbowLayout,
+    p: &ElbowProblem<'_>,
+) -> Option<QpSolution> {
+    let s = settings;
+    let eps = s.regularisation;
+    let hi = p.delta_hi.min(p.rate).min(p.delta_0 + p.trust_radius);
+    let lo = p.delta_lo.max(-p.rate).max(p.delta_0 - p.trust_radius);
+    // The interval the d_min rows leave. Two rows (or a row and the box) that contradict each
+    // other by more than the tolerance prove the QP infeasible (a Farkas certificate on one
+    // variable); closer calls go to Clarabel.
+    let infeasible = || QpSolution {
+        delta: Real::NAN,
+        margin: Real::NAN,
+        clearance: Real::NAN,
+        objective: Real::NAN,
+        iterations: 0,
+        status: QpStatus::PrimalInfeasible,
+        certified: true,
+    };
+    let (mut l, mut h) = (lo, hi);
+    for r in p.clearances {
+        let room = r.value - p.d_min;
+        if r.slope > 0.0 {
+            l = l.max(p.delta_0 - room / r.slope);
+        } else if r.slope < 0.0 {
+            h = h.min(p.delta_0 - room / r.slope);
+        } else if room < -KKT_TOL {
+            return Some(infeasible());
+        } else if room < 0.0 {
+            return None;
+        }
+    }
+    if l > h + KKT_TOL * (1.0 + l.abs() + h.abs()) {
+        return Some(infeasible());
+    }
+    if l > h {
+        return None;
+    }
+    let epis = [
+        Epigraph {
+            rows: p.margins,
+            cap: p.margin_cap,
+            w: s.w_margin,
+        },
+        Epigraph {
+            rows: p.clearances,
+            cap: p.clearance_cap,
+            w: s.w_clearance,
+        },
+    ];
+    let pieces = |d: Real| epis.each_ref().map(|e| e.at(d, p.delta_0, eps).0);
+    // Stationary point of the reduced objective on a piece: F'(δ) = 2Wδ − 2 w_p δ_p
+    // + Σ g (2ε (u + g δ) − w) = 0.
+    let stationary = |piece: [Holder; 2]| {
+        let (mut num, mut den) = (
+            2.0 * s.w_pref * p.delta_pref,
+            2.0 * (s.w_smooth + s.w_pref + eps),
+        );
+        for (e, hold) in epis.iter().zip(piece) {
+            let (u, g) = e.form(hold, p.delta_0, eps);
+            num += g * (e.w - 2.0 * eps * u);
+            den += 2.0 * eps * g * g;
+        }
+        (num / den).clamp(l, h)
+    };
+    let mut d = p.delta_0.clamp(l, h);
+    let mut previous = None;
+    let mut candidate = None;
+    for _ in 0..4 {
+        let piece = pieces(d);
+        let next = stationary(piece);
+        let there = pieces(next);
+        if there == piece {
+            candidate = Some(next);
+            break;
+        }
+        if previous == Some(there) {
+            // F' changes sign between the two pieces: the optimum is where they meet.
+            let k = (0..2)
+                .filter(|&k| piece[k] != there[k])
+                .collect::<SmallVec<[usize; 2]>>();
+            if k.len() != 1 {
+                return None;
+            }
+            let e = &epis[k[0]];
+            let (u1, g1) = e.form(piece[k[0]], p.delta_0, eps);
+            let (u2, g2) = e.form(there[k[0]], p.delta_0, eps);
+            if g1 == g2 {
+                return None;
+            }
+            candidate = Some(((u2 - u1) / (g1 - g2)).clamp(l, h));
+            break;
+        }
+        previous = Some(piece);
+        d = next;
+    }
+    let delta = candidate?;
+    let [(_, um, gm), (_, uc, gc)] = epis.each_ref().map(|e| e.at(delta, p.delta_0, eps));
+    let (margin, clearance) = (um + gm * delta, uc + gc * delta);
+    if !kkt_certifies(s, layout, p, (lo, hi), [delta, margin, clearance]) {
+        return None;
+    }
+    Some(QpSolution {
+        delta,
+        margin,
+        clearance,
+        objective: p.objective(s, delta, margin, clearance),
+        iterations: 0,
+        status: QpStatus::Solved,
+        certified: true,
+    })
+}
+
+/// Tolerance of the KKT certificate: the rows are unit-scaled (radians, normalised margins,
+/// metres), the gradients of order of the weights.
+const KKT_TOL: Real = 1e-9;
+
+/// Whether `x = (δ, m, c)` is the optimum of the elbow QP `p` on the box `lo..hi`: every row
+/// holds to [`KKT_TOL`], and the gradient of the objective is minus a non-negative combination of
+/// the active rows' gradients (least squares over at most three active rows, residual and
+/// multipliers checked). Columns the layout leaves out take no part. For a strictly convex QP
+/// these conditions prove `x` is the unique optimum.
+fn kkt_certifies(
+    s: &QpSettings,
+    layout: &ElbowLayout,
+    p: &ElbowProblem<'_>,
+    (lo, hi): (Real, Real),
+    x: [Real; 3],
+) -> bool {
+    use nalgebra::{Matrix3, Vector3};
+    let [delta, m, c] = x;
+    let eps = s.regularisation;
+    let (has_m, has_c) = (layout.m_col().is_some(), layout.c_col().is_some());
+    let mut grad = Vector3::new(
+        2.0 * (s.w_smooth + s.w_pref + eps) * delta - 2.0 * s.w_pref * p.delta_pref,
+        -s.w_margin + 2.0 * eps * m,
+        -s.w_clearance + 2.0 * eps * c,
+    );
+    if !has_m {
+        grad.y = 0.0;
+    }
+    if !has_c {
+        grad.z = 0.0;
+    }
+    let mut active: SmallVec<[Vector3<Real>; 4]> = SmallVec::new();
+    let mut row = |a: Vector3<Real>, residual: Real, scale: Real| -> bool {
+        let tol = KKT_TOL * (1.0 + scale.abs());
+        if residual > tol {
+            return false;
+        }
+        if residual >= -tol {
+            active.push(a);
+        }
+        true
+    };
+    let mut ok = row(Vector3::x(), delta - hi, hi) && row(-Vector3::x(), lo - delta, lo);
+    if has_m {
+        for r in p.margins {
+            ok &= row(
+                Vector3::new(-r.slope, 1.0, 0.0),
+                m - r.at(delta, p.delta_0),
+                m,
+            );
+        }
+        ok &= row(Vector3::y(), m - p.margin_cap, p.margin_cap);
+    }
+    if has_c {
+        for r in p.clearances {
+            let v = r.at(delta, p.delta_0);
+            ok &= row(Vector3::new(-r.slope, 0.0, 1.0), c - v, c);
+            ok &= row(Vector3::new(-r.slope, 0.0, 0.0), p.d_min - v, p.d_min);
+        }
+        ok &= row(Vector3::z(), c - p.clearance_cap, p.clearance_cap);
+    }
+    if !ok || active.len() > 3 {
+        return false;
+    }
+    // Normal equations of min |G λ + ∇f| over the active columns of G, padded to 3×3.
+    let k = active.len();
+    let mut gtg = Matrix3::identity();
+    let mut rhs = Vector3::zeros();
+    for i in 0..k {
+        rhs[i] = -active[i].dot(&grad);
+        for j in 0..k {
+            gtg[(i, j)] = active[i].dot(&active[j]);
+        }
+    }
+    let Some(lambda) = gtg.cholesky().map(|ch| ch.solve(&rhs)) else {
+        return false;
+    };
+    let scale = 1.0 + grad.amax();
+    let mut residual = grad;
+    for i in 0..k {
+        if lambda[i] < -KKT_TOL * scale {
+            return false;
+        }
+        residual += active[i] * lambda[i];
+    }
+    residual.amax() <= KKT_TOL * scale
+}
+
+/// The optimum of an epigraph variable no row constrains: `−w v + ε v²` with `v ≤ cap`.
+fn decoupled_epigraph(cap: Real, w: Real, eps: Real) -> Real {
+    cap.min(w / (2.0 * eps))
 }
 
 fn elbow_solution(
     settings: &QpSettings,
+    layout: &ElbowLayout,
     problem: &ElbowProblem<'_>,
     solver: &DefaultSolver<Real>,
 ) -> QpSolution {
@@ -893,6 +1213,7 @@ fn elbow_solution(
             objective: Real::NAN,
             iterations,
             status,
+            certified: false,
         };
     }
     let p = problem;
@@ -901,7 +1222,15 @@ fn elbow_solution(
     // The interior-point answer may sit ~1e-9 outside the hard interval; the interval is the
     // safe arc, so report a point inside it.
     let delta = sol.x[0].clamp(lo.min(hi), hi);
-    let (margin, clearance) = (sol.x[1], sol.x[2]);
+    let eps = settings.regularisation;
+    let margin = layout.m_col().map_or_else(
+        || decoupled_epigraph(p.margin_cap, settings.w_margin, eps),
+        |c| sol.x[c],
+    );
+    let clearance = layout.c_col().map_or_else(
+        || decoupled_epigraph(p.clearance_cap, settings.w_clearance, eps),
+        |c| sol.x[c],
+    );
     QpSolution {
         delta,
         margin,
@@ -909,6 +1238,7 @@ fn elbow_solution(
         objective: p.objective(settings, delta, margin, clearance),
         iterations,
         status,
+        certified: false,
     }
 }
 
@@ -1425,9 +1755,21 @@ mod tests {
     #[test]
     fn elbow_matches_brute_force_on_random_problems() {
         let mut rng = StdRng::seed_from_u64(0xe1b0);
-        for _ in 0..8 {
-            let s = random_settings(&mut rng);
+        // The full workspace, and the reduced ones without the c or the m column; Clarabel
+        // alone, then with the closed-form candidate first.
+        let shapes = [(14, 64), (1, 0), (4, 0), (0, 4)];
+        for (k, shape) in shapes.iter().cycle().take(24).enumerate() {
+            let s = QpSettings {
+                margin_rows: shape.0,
+                clearance_rows: shape.1,
+                certify_first: k >= 12,
+                ..random_settings(&mut rng)
+            };
             let mut qp = ElbowQp::new(s).unwrap();
+            assert_eq!(
+                qp.layout.n(),
+                1 + usize::from(shape.0 > 0) + usize::from(shape.1 > 0)
+            );
             for _ in 0..40 {
                 let owned = random_feasible(&mut rng, &s);
                 let p = owned.view();
@@ -1478,6 +1820,141 @@ mod tests {
                 "closed form is optimal"
             );
         }
+    }
+
+    #[test]
+    fn certified_optima_match_clarabel() {
+        let mut rng = StdRng::seed_from_u64(0xce27);
+        let (mut certified, mut total) = (0, 0);
+        for shape in [(14, 64), (1, 0), (4, 0), (0, 4), (4, 16)]
+            .iter()
+            .cycle()
+            .take(15)
+        {
+            let s = QpSettings {
+                margin_rows: shape.0,
+                clearance_rows: shape.1,
+                ..random_settings(&mut rng)
+            };
+            let mut fast = ElbowQp::new(s).unwrap();
+            let mut slow = ElbowQp::new(QpSettings {
+                certify_first: false,
+                ..s
+            })
+            .unwrap();
+            for _ in 0..60 {
+                let owned = random_feasible(&mut rng, &s);
+                let p = owned.view();
+                let (a, b) = (fast.solve(&p).unwrap(), slow.solve(&p).unwrap());
+                total += 1;
+                if !a.certified {
+                    assert_eq!(a, b, "without a certificate the answer is Clarabel's");
+                    continue;
+                }
+                certified += 1;
+                assert_eq!(a.iterations, 0);
+                assert!(b.status.has_solution(), "{b:?}");
+                check_against_brute_force(&s, &p, &a);
+                // Clarabel stops at a duality gap of 1e-8 and meets the rows to its tolerance
+                // only, so at its δ (with exact epigraphs) it may sit a hair outside the feasible
+                // interval and below the certified optimum; beyond that, never. The objective
+                // is strongly convex in δ with modulus 2W, so a gap g leaves δ within √(g / W)
+                // of the optimum (far on flat objectives, w_s = w_p = 0), plus the tolerance.
+                let gap = reduced_objective(&s, &p, b.delta) - a.objective;
+                assert!(gap.abs() < 1e-7, "gap {gap:e}: {a:?} vs {b:?}");
+                let w = s.w_smooth + s.w_pref + s.regularisation;
+                let bound = (gap.max(0.0) / w).sqrt() + 1e-6;
+                assert!((a.delta - b.delta).abs() <= bound, "{a:?} vs {b:?}");
+            }
+        }
+        eprintln!("{certified} of {total} random problems certified");
+        // Random problems have many rows near the optimum; most are still certified.
+        assert!(2 * certified > total, "{certified} of {total} certified");
+    }
+
+    #[test]
+    fn the_certificate_rejects_points_that_are_not_optimal() {
+        let s = QpSettings::default();
+        let layout = ElbowLayout { km: 2, kc: 1 };
+        let margins = [
+            LinearRow {
+                value: 0.2,
+                slope: 0.5,
+            },
+            LinearRow {
+                value: 0.3,
+                slope: -0.4,
+            },
+        ];
+        let clearances = [LinearRow {
+            value: 0.1,
+            slope: 0.05,
+        }];
+        let p = ElbowProblem {
+            delta_lo: -0.5,
+            delta_hi: 0.5,
+            rate: 0.3,
+            delta_0: 0.0,
+            trust_radius: 0.4,
+            delta_pref: 0.0,
+            margins: &margins,
+            clearances: &clearances,
+            d_min: 0.02,
+            margin_cap: 0.5,
+            clearance_cap: 0.2,
+        };
+        let qs = QpSettings {
+            margin_rows: 2,
+            clearance_rows: 1,
+            ..s
+        };
+        let sol = ElbowQp::new(qs).unwrap().solve(&p).unwrap();
+        assert!(sol.certified, "{sol:?}");
+        // The optimum sits on the kink of the two margin rows, where 0.2 + 0.5δ = 0.3 − 0.4δ,
+        // unless smoothness pulls it off: w_s δ² against w_m m.
+        let box_ = (-0.3, 0.3);
+        let x = [sol.delta, sol.margin, sol.clearance];
+        assert!(kkt_certifies(&qs, &layout, &p, box_, x));
+        for (dd, dm, dc) in [
+            (1e-4, 0.0, 0.0),
+            (-1e-4, 0.0, 0.0),
+            (0.0, -1e-4, 0.0),
+            (0.0, 0.0, -1e-4),
+        ] {
+            let y = [x[0] + dd, x[1] + dm, x[2] + dc];
+            assert!(!kkt_certifies(&qs, &layout, &p, box_, y), "{y:?}");
+        }
+        let reference = solve_elbow_qp(&qs, &p).unwrap();
+        assert!(
+            (reference.delta - sol.delta).abs() < 1e-5,
+            "{reference:?} vs {sol:?}"
+        );
+        // Two d_min rows that cannot both hold: certified infeasible, as Clarabel finds.
+        let clash = [
+            LinearRow {
+                value: 0.03,
+                slope: 0.1,
+            },
+            LinearRow {
+                value: 0.03,
+                slope: -0.1,
+            },
+        ];
+        let p = ElbowProblem {
+            clearances: &clash,
+            d_min: 0.05,
+            ..p
+        };
+        let qs = QpSettings {
+            clearance_rows: 2,
+            ..qs
+        };
+        let sol = ElbowQp::new(qs).unwrap().solve(&p).unwrap();
+        assert!(
+            sol.certified && sol.status == QpStatus::PrimalInfeasible,
+            "{sol:?}"
+        );
+        assert!(solve_elbow_qp(&qs, &p).unwrap().status.is_infeasible());
     }
 
     #[test]
@@ -1711,7 +2188,7 @@ mod tests {
                 ..d
             },
             QpSettings {
-                margin_rows: 0,
+                margin_rows: MAX_ROWS + 1,
                 ..d
             },
             QpSettings {

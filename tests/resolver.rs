@@ -910,3 +910,48 @@ fn paper_demo_rows_are_safe_and_exact() {
         }
     }
 }
+
+/// The closed-form QP candidate (`QpSettings::certify_first`) changes no answer: along random
+/// smooth paths in random worlds, a resolver with it and one with Clarabel alone give the same
+/// outcomes, the same branch and elbow angles within Clarabel's tolerance, and most QP solves
+/// of the first are certified.
+#[test]
+fn certified_qp_answers_match_clarabel_along_paths() {
+    let arms = test_arms();
+    let fast = ResolverSettings::default();
+    let mut slow = fast.clone();
+    slow.qp.certify_first = false;
+    let mut rng = Rng::new(0xCE27);
+    let (mut solves, mut certified, mut compared) = (0u32, 0u32, 0usize);
+    for p in 0..12 {
+        let model = &arms[p % arms.len()];
+        let curve = Curve::random(model, &mut rng);
+        let q0 = curve.at(0.0);
+        let world = random_world(model, &q0, &mut rng);
+        let mut a = Resolver::new(model, fast.clone()).unwrap();
+        let mut b = Resolver::new(model, slow.clone()).unwrap();
+        a.seed(&q0, world.version());
+        b.seed(&q0, world.version());
+        for k in 1..=40 {
+            let pose = forward_kinematics(model, &curve.at(k as Real * DT));
+            let sa = a.step(&world, &command(pose, DT)).unwrap();
+            let sb = b.step(&world, &command(pose, DT)).unwrap();
+            solves += sa.diagnostics.linearisations;
+            certified += sa.diagnostics.qp_certified;
+            let what = format!("path {p} ({}) step {k}", model.name());
+            assert_eq!(sa.outcome, sb.outcome, "{what}");
+            assert_eq!(sa.branch, sb.branch, "{what}");
+            if let (Some(x), Some(y)) = (sa.alpha, sb.alpha) {
+                // Clarabel's δ is within ~1e-6 of the optimum; on a boundary of the exact
+                // check both land on the same sampled angle.
+                assert!(angle_diff(x, y).abs() < 1e-4, "{what}: {x} vs {y}");
+                compared += 1;
+            }
+            // Keep the two sessions on exactly the same state so differences cannot compound.
+            b.set_state(a.state().copied());
+        }
+    }
+    eprintln!("{certified} of {solves} QP solves certified, {compared} angles compared");
+    assert!(compared > 200, "{compared}");
+    assert!(2 * certified > solves, "{certified} of {solves}");
+}

@@ -28,12 +28,12 @@ pub const ARC_INSET: Real = 1e-8;
 
 /// Row capacities of the QP workspaces a resolver keeps, for margin rows and for clearance
 /// rows (a step uses the smallest bucket that holds its rows; beyond the last, the exact count,
-/// capped by `qp.margin_rows` / `qp.clearance_rows`).
-pub const ROW_BUCKETS: [usize; 4] = [1, 4, 16, 64];
+/// capped by `qp.margin_rows` / `qp.clearance_rows`). A 0 bucket leaves that epigraph out of
+/// the QP, which is what most obstacle-free steps use.
+pub const ROW_BUCKETS: [usize; 5] = [0, 1, 4, 16, 64];
 
 /// The smallest bucket holding `need` rows, at most `cap` (but never below `need`).
 fn bucket(need: usize, cap: usize) -> usize {
-    let need = need.max(1);
     ROW_BUCKETS
         .iter()
         .copied()
@@ -292,6 +292,9 @@ pub struct Diagnostics {
     pub qp_status: Option<QpStatus>,
     /// QP solves in the step.
     pub linearisations: u32,
+    /// How many of those were answered by the closed-form candidate with its KKT certificate
+    /// ([`QpSettings::certify_first`]) instead of Clarabel's iterations.
+    pub qp_certified: u32,
     /// Whether the exact clearance check rejected the QP answer and a sampled search was used.
     pub used_fallback: bool,
     /// The world version the step saw.
@@ -881,9 +884,21 @@ impl<'m> Resolver<'m> {
                         self.qps.len() - 1
                     }
                 };
-                self.qps[i].1.solve(&problem)?
+                let r = self.qps[i].1.solve(&problem)?;
+                if std::env::var_os("ER_DBG").is_some() {
+                    eprintln!(
+                        "KEY {} {} m{} c{} it{}",
+                        key.0,
+                        key.1,
+                        self.margins.len(),
+                        self.clearances.len(),
+                        r.iterations
+                    );
+                }
+                r
             };
             diag.linearisations += 1;
+            diag.qp_certified += u32::from(sol.certified);
             diag.qp_iterations += sol.iterations;
             diag.qp_status = Some(sol.status);
             if !sol.status.has_solution() {

@@ -291,6 +291,8 @@ pub fn diagnostics_out(d: &Diagnostics) -> pb::Diagnostics {
             .unwrap_or_default(),
         used_fallback: d.used_fallback,
         world_version: d.world_version,
+        qp_solves: d.linearisations,
+        qp_certified: d.qp_certified,
     }
 }
 
