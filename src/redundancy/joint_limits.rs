@@ -42,7 +42,7 @@
 use smallvec::SmallVec;
 
 use crate::kinematics::{Branch, IkTarget, SINGULAR_TOL};
-use crate::math::{JointVector, Mat3, PI, Real, rot_z, wrap_angle};
+use crate::math::{Mat3, PI, Real, rot_z, wrap_angle};
 use crate::redundancy::ArcSet;
 use crate::robot::ArmModel;
 
@@ -152,6 +152,49 @@ impl Wave {
 
 type Roots = SmallVec<[Real; 40]>;
 
+/// One joint's closed-form value in α (DH angle) on a branch, from the waves of `M_s`, `M_w`.
+#[derive(Debug, Clone, Copy)]
+enum Profile {
+    /// A pivot: `κ · atan2(g·N, g·D)`, `g = ±1` the branch's flip.
+    Tangent {
+        n: Wave,
+        d: Wave,
+        kappa: Real,
+        g: Real,
+    },
+    /// A hinge: `sign · acos H`.
+    Cosine { h: Wave, sign: Real },
+}
+
+impl Profile {
+    fn at(&self, alpha: Real) -> Real {
+        let (sa, ca) = alpha.sin_cos();
+        let ev = |w: &Wave| w.a * sa + w.b * ca + w.c;
+        match self {
+            Profile::Tangent { n, d, kappa, g } => kappa * (g * ev(n)).atan2(g * ev(d)),
+            Profile::Cosine { h, sign } => sign * ev(h).clamp(-1.0, 1.0).acos(),
+        }
+    }
+
+    /// The α where the joint can reach the DH angle `theta`: `N cos κθ − D sin κθ = 0` for a
+    /// pivot (also where it reaches θ + π), `H = cos θ` for a hinge (also −θ).
+    fn push_boundary_roots(&self, theta: Real, out: &mut Roots) {
+        match *self {
+            Profile::Tangent { n, d, kappa, .. } => {
+                let (st, ct) = (kappa * theta).sin_cos();
+                n.scale(ct).sub(d.scale(st)).push_roots(out);
+            }
+            Profile::Cosine { h, .. } => h
+                .sub(Wave {
+                    a: 0.0,
+                    b: 0.0,
+                    c: theta.cos(),
+                })
+                .push_roots(out),
+        }
+    }
+}
+
 /// The trigonometric coefficients of `M_s(α)` and `M_w(α)` for elbow sign `s4`.
 fn coefficients(model: &ArmModel, target: &IkTarget, s4: Real) -> (Trig, Trig) {
     let z = target.circle.z;
@@ -236,30 +279,6 @@ pub fn joint_limit_detail(
     ];
     let hinges = [(1, Wave::entry(&ms, 2, 2)), (5, Wave::entry(&mw, 2, 2))];
 
-    // DH angles of the limit end points: q_dh = sign·q_user + offset.
-    let ends = |j: usize| [lower[j], upper[j]].map(|l| map.sign[j] * l + map.offset[j]);
-    let mut roots = Roots::new();
-    for &(j, n, d, kappa) in &pivots {
-        if limited(j) {
-            for theta in ends(j) {
-                let (st, ct) = (kappa * theta).sin_cos();
-                n.scale(ct).sub(d.scale(st)).push_roots(&mut roots);
-            }
-        }
-    }
-    for &(j, h) in &hinges {
-        if limited(j) {
-            for theta in ends(j) {
-                h.sub(Wave {
-                    a: 0.0,
-                    b: 0.0,
-                    c: theta.cos(),
-                })
-                .push_roots(&mut roots);
-            }
-        }
-    }
-
     let mut singular = SmallVec::<[Real; 4]>::new();
     let shoulder_limited = limited(0) || limited(2);
     let wrist_limited = limited(4) || limited(6);
@@ -271,61 +290,97 @@ pub fn joint_limit_detail(
     }
     let band = settings.singular_band;
     let singular_bands = ArcSet::from_arcs(singular.iter().map(|&a| (a - band, a + band)));
-    for &a in &singular {
-        roots.push(wrap_angle(a - band));
-        roots.push(wrap_angle(a + band));
-    }
 
-    // Classify a sub-arc by its midpoint's joints, evaluated from the same waves as the roots
-    // (the IK's ZYZ read-out: `q1 = atan2(g·M23, g·M13)`, `q2 = −σ1·g·acos M33`,
-    // `q3 = τ_s·atan2(g·M32, −g·M31)` with `g = ±1` the branch's shoulder flip, likewise the
-    // wrist) — six atan2/acos instead of a full IK per sub-arc. The dense-sampling tests compare
-    // against `IkTarget::solve_branch`.
+    // Each joint is classified on its own: its inside/outside status can only change at its
+    // own boundary roots or where a pivot jumps (inside a singular band), so the sub-arcs
+    // between those roots are classified by their midpoints, evaluating that joint alone from
+    // the same waves as the roots (the IK's ZYZ read-out: `q1 = atan2(g·M23, g·M13)`,
+    // `q2 = −σ1·g·acos M33`, `q3 = τ_s·atan2(g·M32, −g·M31)` with `g = ±1` the branch's
+    // shoulder flip, likewise the wrist). The allowed set is the intersection over joints, less
+    // the bands. Extra roots (the `θ + π` of a tangent equation, the `−θ` of a cosine one) only
+    // add sub-arcs. The dense-sampling tests compare against `IkTarget::solve_branch`.
     let [g2, _, g6] = branch.signs();
     let gs = if -s[0] * g2 > 0.0 { 1.0 } else { -1.0 };
     let gw = if -s[4] * g6 > 0.0 { 1.0 } else { -1.0 };
-    let inside = |alpha: Real| {
-        let (sa, ca) = alpha.sin_cos();
-        let ev = |w: &Wave| w.a * sa + w.b * ca + w.c;
-        let mut q = JointVector::zeros();
-        for (j, n, d, kappa) in &pivots {
-            let g = if *j < 3 { gs } else { gw };
-            q[*j] = kappa * (g * ev(n)).atan2(g * ev(d));
-        }
-        q[1] = -s[0] * gs * ev(&hinges[0].1).clamp(-1.0, 1.0).acos();
-        q[5] = -s[4] * gw * ev(&hinges[1].1).clamp(-1.0, 1.0).acos();
-        q[3] = q4;
-        model.within_limits(&q)
+    // DH angles of the limit end points: q_dh = sign·q_user + offset.
+    let ends = |j: usize| [lower[j], upper[j]].map(|l| map.sign[j] * l + map.offset[j]);
+    let inside = |j: usize, q_dh: Real| {
+        let u = wrap_angle(map.sign[j] * (q_dh - map.offset[j]));
+        lower[j] <= u && u <= upper[j]
     };
-    roots.sort_unstable_by(Real::total_cmp);
-    roots.dedup();
-    let allowed = if roots.is_empty() {
-        if inside(0.0) {
-            ArcSet::full()
-        } else {
-            ArcSet::empty()
+    let profile = |j: usize| match j {
+        1 => Profile::Cosine {
+            h: hinges[0].1,
+            sign: -s[0] * gs,
+        },
+        5 => Profile::Cosine {
+            h: hinges[1].1,
+            sign: -s[4] * gw,
+        },
+        _ => {
+            let &(_, n, d, kappa) = pivots.iter().find(|p| p.0 == j).expect("a pivot joint");
+            Profile::Tangent {
+                n,
+                d,
+                kappa,
+                g: if j < 3 { gs } else { gw },
+            }
         }
-    } else {
-        let n = roots.len();
-        let mut keep = SmallVec::<[(Real, Real); 40]>::new();
-        for i in 0..n {
-            let lo = roots[i];
-            let hi = if i + 1 < n {
-                roots[i + 1]
-            } else {
-                roots[0] + 2.0 * PI
-            };
-            let mid = 0.5 * (lo + hi);
-            if singular_bands.contains_within(mid, 0.0) {
+    };
+    let mut allowed = ArcSet::full();
+    let mut roots = Roots::new();
+    let mut keep = SmallVec::<[(Real, Real); 16]>::new();
+    for j in [0, 1, 2, 4, 5, 6] {
+        if !limited(j) || allowed.is_empty() {
+            continue;
+        }
+        let prof = profile(j);
+        roots.clear();
+        for theta in ends(j) {
+            prof.push_boundary_roots(theta, &mut roots);
+        }
+        for &a in &singular {
+            roots.push(wrap_angle(a - band));
+            roots.push(wrap_angle(a + band));
+        }
+        roots.sort_unstable_by(Real::total_cmp);
+        roots.dedup();
+        let joint_set = if roots.is_empty() {
+            if inside(j, prof.at(0.0)) {
                 continue;
             }
-            if inside(mid) {
-                keep.push((lo, hi));
+            ArcSet::empty()
+        } else {
+            let n = roots.len();
+            keep.clear();
+            for i in 0..n {
+                let lo = roots[i];
+                let hi = if i + 1 < n {
+                    roots[i + 1]
+                } else {
+                    roots[0] + 2.0 * PI
+                };
+                let mid = 0.5 * (lo + hi);
+                if !singular_bands.contains_within(mid, 0.0) && inside(j, prof.at(mid)) {
+                    if i + 1 < n {
+                        keep.push((lo, hi));
+                    } else {
+                        // The sub-arc across ±π, in two pieces with the roots' exact values
+                        // (`roots[0] + 2π − 2π` may not round back to `roots[0]`, which would
+                        // leave a one-ulp gap in the intersection). With one root the pieces
+                        // meet at it: the whole circle.
+                        keep.push((lo, PI));
+                        keep.push((-PI, roots[0]));
+                    }
+                }
             }
-        }
-        // With one root the sub-arc (r, r + 2π) is the whole circle, which `from_arcs` reads so.
-        ArcSet::from_arcs(keep)
-    };
+            ArcSet::from_arcs(keep.iter().copied())
+        };
+        allowed = allowed.intersection(&joint_set);
+    }
+    if !singular_bands.is_empty() {
+        allowed = allowed.intersection(&singular_bands.complement());
+    }
     Ok(JointLimitArcs {
         allowed,
         singular_bands,
@@ -532,6 +587,9 @@ mod tests {
                         partial += 1;
                     }
                     let ends = boundaries(set);
+                    if what == "iiwa7 case 1 branch 0" {
+                        eprintln!("SET {set:?}");
+                    }
                     let near_end =
                         |a: Real| ends.iter().any(|e| angle_diff(a, *e).abs() < NEAR_BOUNDARY);
                     let in_band = |a: Real| bands.contains_within(a, NEAR_BOUNDARY);
