@@ -134,6 +134,15 @@ struct BenchArgs {
     /// Concurrent streams.
     #[arg(long, default_value_t = 4)]
     streams: usize,
+    /// HTTP/2 connections the streams share, round robin; default one per stream.
+    #[arg(long)]
+    connections: Option<usize>,
+    /// Connect with TLS, trusting the PEM certificate(s) in this file.
+    #[arg(long)]
+    tls_ca: Option<PathBuf>,
+    /// With --tls-ca: the name the server's certificate must carry (default: the host of --addr).
+    #[arg(long, requires = "tls_ca")]
+    tls_domain: Option<String>,
     /// Commands per second per stream.
     #[arg(long, default_value_t = 100.0)]
     rate: f64,
@@ -375,11 +384,24 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
     if !(a.rate.is_finite() && a.rate > 0.0 && a.seconds.is_finite() && a.seconds > 0.0) {
         return Err("--rate and --seconds must be finite and > 0".into());
     }
+    let tls_ca_pem = a
+        .tls_ca
+        .as_ref()
+        .map(|p| std::fs::read_to_string(p).map_err(|e| format!("--tls-ca {}: {e}", p.display())))
+        .transpose()?;
+    let scheme = if tls_ca_pem.is_some() {
+        "https"
+    } else {
+        "http"
+    };
     let settings = BenchSettings {
-        endpoint: format!("http://{}", a.addr),
+        endpoint: format!("{scheme}://{}", a.addr),
         robot: a.robot,
         seed: a.seed,
         streams: a.streams,
+        connections: a.connections.unwrap_or(a.streams),
+        tls_ca_pem,
+        tls_domain: a.tls_domain,
         rate: a.rate,
         seconds: a.seconds,
         radius: 0.02,
@@ -392,8 +414,8 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
         .map_err(|e| format!("tokio runtime: {e}"))?;
     let report = rt.block_on(run_bench(&settings))?;
     println!(
-        "{} streams x {} Hz x {} s against {}",
-        settings.streams, settings.rate, settings.seconds, settings.endpoint
+        "{} streams on {} connections x {} Hz x {} s against {}",
+        settings.streams, settings.connections, settings.rate, settings.seconds, settings.endpoint
     );
     println!("{}", report.summary());
     if report.missing > 0 || report.out_of_order > 0 {

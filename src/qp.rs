@@ -96,6 +96,24 @@ pub enum QpStatus {
 }
 
 impl QpStatus {
+    /// The status as the service reports it: the variant's name in lower case, no separators
+    /// (`"solved"`, `"almostsolved"`, `"primalinfeasible"`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            QpStatus::Solved => "solved",
+            QpStatus::AlmostSolved => "almostsolved",
+            QpStatus::PrimalInfeasible => "primalinfeasible",
+            QpStatus::AlmostPrimalInfeasible => "almostprimalinfeasible",
+            QpStatus::DualInfeasible => "dualinfeasible",
+            QpStatus::AlmostDualInfeasible => "almostdualinfeasible",
+            QpStatus::MaxIterations => "maxiterations",
+            QpStatus::MaxTime => "maxtime",
+            QpStatus::NumericalError => "numericalerror",
+            QpStatus::InsufficientProgress => "insufficientprogress",
+            QpStatus::NotSolved => "notsolved",
+        }
+    }
+
     /// `true` for [`QpStatus::Solved`] and [`QpStatus::AlmostSolved`]: the solution fields are
     /// meaningful.
     pub fn has_solution(self) -> bool {
@@ -2167,6 +2185,26 @@ mod tests {
             Err(QpError::TooManyRows { given: 65, .. })
         ));
         assert_eq!(qp.solve(&base).unwrap().status, QpStatus::Solved);
+    }
+
+    #[test]
+    fn status_names_are_the_lowercased_variant_names() {
+        use QpStatus::*;
+        for s in [
+            Solved,
+            AlmostSolved,
+            PrimalInfeasible,
+            AlmostPrimalInfeasible,
+            DualInfeasible,
+            AlmostDualInfeasible,
+            MaxIterations,
+            MaxTime,
+            NumericalError,
+            InsufficientProgress,
+            NotSolved,
+        ] {
+            assert_eq!(s.name(), format!("{s:?}").to_lowercase());
+        }
     }
 
     #[test]

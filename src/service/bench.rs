@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::transport::Channel;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
 use super::pb;
 
@@ -26,6 +26,14 @@ pub struct BenchSettings {
     pub seed: Vec<f64>,
     /// Concurrent streams.
     pub streams: usize,
+    /// HTTP/2 connections the streams are spread over, round robin (1 ..= `streams`). One per
+    /// stream is what separate robot controllers look like; 1 multiplexes every stream over a
+    /// single connection, which one task on the server then serves.
+    pub connections: usize,
+    /// PEM certificate(s) to trust for a TLS server (`endpoint` must then be `https://`).
+    pub tls_ca_pem: Option<String>,
+    /// The name the server's certificate must carry, when it differs from the endpoint's host.
+    pub tls_domain: Option<String>,
     /// Commands per second per stream.
     pub rate: f64,
     /// How long to send, seconds.
@@ -112,11 +120,31 @@ fn authed<T>(msg: T, token: &Option<String>) -> tonic::Request<T> {
 /// # Errors
 /// A connection error, or a refused session start (the status's message).
 pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
-    let ch = Channel::from_shared(s.endpoint.clone())
-        .map_err(|e| e.to_string())?
-        .connect()
-        .await
-        .map_err(|e| format!("connect {}: {e}", s.endpoint))?;
+    if !(1..=s.streams.max(1)).contains(&s.connections) {
+        return Err(format!(
+            "connections = {} must be in 1..={}",
+            s.connections,
+            s.streams.max(1)
+        ));
+    }
+    let mut endpoint = Endpoint::from_shared(s.endpoint.clone()).map_err(|e| e.to_string())?;
+    if let Some(pem) = &s.tls_ca_pem {
+        let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem));
+        if let Some(d) = &s.tls_domain {
+            tls = tls.domain_name(d.clone());
+        }
+        endpoint = endpoint.tls_config(tls).map_err(|e| format!("tls: {e}"))?;
+    }
+    let mut channels = Vec::with_capacity(s.connections);
+    for _ in 0..s.connections {
+        channels.push(
+            endpoint
+                .connect()
+                .await
+                .map_err(|e| format!("connect {}: {e}", s.endpoint))?,
+        );
+    }
+    let ch = channels[0].clone();
     let fk = pb::kinematics_client::KinematicsClient::new(ch.clone())
         .forward_kinematics(authed(
             pb::ForwardKinematicsRequest {
@@ -135,8 +163,9 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
         .ok_or("forward kinematics gave no pose")?;
     let t0 = Instant::now();
     let mut tasks = Vec::new();
-    for _ in 0..s.streams {
-        tasks.push(tokio::spawn(one_stream(ch.clone(), s.clone(), p0)));
+    for i in 0..s.streams {
+        let ch = channels[i % channels.len()].clone();
+        tasks.push(tokio::spawn(one_stream(ch, s.clone(), p0)));
     }
     let mut report = BenchReport::default();
     for t in tasks {

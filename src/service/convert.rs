@@ -30,30 +30,42 @@ pub fn finite(field: &str, x: Real) -> Result<Real, Error> {
 /// A finite vector; `None` (an unset message field) is refused.
 pub fn vec3(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
     let v = v.ok_or_else(|| Error::invalid(field, "is required"))?;
-    Ok(Vec3::new(
-        finite(&format!("{field}.x"), v.x)?,
-        finite(&format!("{field}.y"), v.y)?,
-        finite(&format!("{field}.z"), v.z)?,
-    ))
+    // Sub-field names are formatted only on the error path: this runs for every command.
+    for (c, x) in [("x", v.x), ("y", v.y), ("z", v.z)] {
+        if !x.is_finite() {
+            return Err(finite(&format!("{field}.{c}"), x).expect_err("not finite"));
+        }
+    }
+    Ok(Vec3::new(v.x, v.y, v.z))
 }
 
 /// A pose with a unit quaternion (normalised within [`QUATERNION_TOL`], refused beyond).
 pub fn pose(field: &str, p: Option<&pb::Pose>) -> Result<Pose, Error> {
     let p = p.ok_or_else(|| Error::invalid(field, "is required"))?;
-    let t = vec3(&format!("{field}.translation"), p.translation.as_ref())?;
-    let rf = format!("{field}.rotation");
+    // Field names are formatted only on the error paths: this runs for every command.
+    let t = match p.translation.as_ref() {
+        Some(v) if v.x.is_finite() && v.y.is_finite() && v.z.is_finite() => {
+            Vec3::new(v.x, v.y, v.z)
+        }
+        other => {
+            return Err(vec3(&format!("{field}.translation"), other).expect_err("not finite"));
+        }
+    };
+    let rf = || format!("{field}.rotation");
     let r = p
         .rotation
         .as_ref()
-        .ok_or_else(|| Error::invalid(&rf, "is required"))?;
+        .ok_or_else(|| Error::invalid(rf(), "is required"))?;
     for (c, x) in [("x", r.x), ("y", r.y), ("z", r.z), ("w", r.w)] {
-        finite(&format!("{rf}.{c}"), x)?;
+        if !x.is_finite() {
+            return Err(finite(&format!("{}.{c}", rf()), x).expect_err("not finite"));
+        }
     }
     let q = Quaternion::new(r.w, r.x, r.y, r.z);
     let n = q.norm();
     if (n - 1.0).abs() > QUATERNION_TOL {
         return Err(Error::invalid(
-            rf,
+            rf(),
             format!("quaternion (x, y, z, w) must be unit to within {QUATERNION_TOL}, norm is {n}"),
         ));
     }
@@ -76,7 +88,9 @@ pub fn joints(field: &str, model: &ArmModel, q: &[Real]) -> Result<JointVector, 
         ));
     }
     for (i, x) in q.iter().enumerate() {
-        finite(&format!("{field}[{i}]"), *x)?;
+        if !x.is_finite() {
+            return Err(finite(&format!("{field}[{i}]"), *x).expect_err("not finite"));
+        }
     }
     Ok(model.joint_map().to_dh(&JointVector::from_column_slice(q)))
 }
@@ -285,10 +299,7 @@ pub fn diagnostics_out(d: &Diagnostics) -> pb::Diagnostics {
         min_clearance: d.min_clearance.as_ref().map(min_clearance_out),
         joint_margins: d.joint_margins.to_vec(),
         qp_iterations: d.qp_iterations,
-        qp_status: d
-            .qp_status
-            .map(|s| format!("{s:?}").to_lowercase())
-            .unwrap_or_default(),
+        qp_status: d.qp_status.map(|s| s.name().to_owned()).unwrap_or_default(),
         used_fallback: d.used_fallback,
         world_version: d.world_version,
         qp_solves: d.linearisations,
