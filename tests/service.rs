@@ -1265,6 +1265,33 @@ async fn tls_server_answers_a_tls_client_and_refuses_plaintext() {
         .await;
     assert!(untrusted.is_err());
 
+    // The load generator speaks TLS too: two streams on two connections, every reply in order.
+    use elbowroom::service::bench::{BenchSettings, run_bench};
+    let report = run_bench(&BenchSettings {
+        endpoint: format!("https://{addr}"),
+        robot: "paper".into(),
+        seed: Q.to_vec(),
+        streams: 2,
+        connections: 2,
+        tls_ca_pem: Some(pem.clone()),
+        tls_domain: Some("localhost".into()),
+        rate: 100.0,
+        seconds: 0.1,
+        radius: 0.02,
+        period: 2.0,
+        token: None,
+    })
+    .await
+    .unwrap();
+    assert_eq!(
+        (report.sent, report.received),
+        (20, 20),
+        "{}",
+        report.summary()
+    );
+    assert_eq!((report.missing, report.out_of_order), (0, 0));
+    assert!(report.errors.is_empty(), "{}", report.summary());
+
     let _ = stop.send(());
     task.await.unwrap().unwrap();
     let _ = std::fs::remove_dir_all(&dir);
