@@ -959,7 +959,19 @@ async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
     let dir = std::env::temp_dir().join(format!("elbowroom-serve-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("serve.toml");
-    std::fs::write(&cfg, "[limits]\nmax_sessions = 1\n").unwrap();
+    // A named world loaded at start, its path relative to the config file.
+    std::fs::write(
+        dir.join("cell.toml"),
+        "[[plane]]\nnormal = [0.0, 0.0, 1.0]\noffset = 0.1\n\n\
+         [[obstacle]]\nname = \"post\"\nshape = \"ball\"\nradius = 0.05\n\
+         pose = { xyz = [1.5, 0.0, 0.5] }\n",
+    )
+    .unwrap();
+    std::fs::write(
+        &cfg,
+        "[limits]\nmax_sessions = 1\n\n[worlds]\ncell = \"cell.toml\"\n",
+    )
+    .unwrap();
     let (mut child, addr) = spawn_serve(&cfg);
     let ch = Channel::from_shared(format!("http://{addr}"))
         .unwrap()
@@ -974,6 +986,14 @@ async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
         .robots
         .len();
     assert!(n >= 3);
+    let cell = WorldsClient::new(ch.clone())
+        .get_world(pb::GetWorldRequest {
+            world: "cell".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((cell.planes, cell.obstacles), (1, 1), "{cell:?}");
     // The configured session limit is in force.
     let _s = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
     let e = Session::open(&ch, start("paper", "", &Q))
