@@ -1132,6 +1132,24 @@ async fn oversized_messages_are_resource_exhausted() {
     assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
     // Small requests still pass.
     fk(&ch, "paper", &Q).await;
+    // An oversized message in the middle of a Teleoperate stream ends it the same way, after
+    // the replies to everything before it.
+    let mut s = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
+    let p = fk(&ch, "paper", &Q).await.base_from_flange.unwrap();
+    s.send(pose_cmd(1, p, 0.01)).await;
+    assert_eq!(s.solution().await.seq, 1);
+    let big = pb::UpdateWorldRequest {
+        add_obstacles: (0..40)
+            .map(|i| ball(&format!("ball {i}"), 3.0, 3.0, 3.0, 0.1))
+            .collect(),
+        ..Default::default()
+    };
+    s.send(pb::teleop_request::Msg::WorldUpdate(big)).await;
+    let e = tokio::time::timeout(Duration::from_secs(20), s.rx.message())
+        .await
+        .expect("an answer within 20 s")
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
     srv.stop().await;
 }
 

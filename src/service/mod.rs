@@ -284,8 +284,8 @@ const CONNECTION_WINDOW: u32 = 32 << 20;
 
 /// tonic refuses a request message above the decoding limit with `OUT_OF_RANGE`; the API (like
 /// grpc-go and grpc-core) reports it as `RESOURCE_EXHAUSTED`. This rewrites the trailers-only
-/// answer of such a refusal (a unary call, or a stream's first message). A stream message that
-/// is too large later in the stream still ends it with tonic's `OUT_OF_RANGE`.
+/// answer of such a refusal (a unary call, or a stream's first message); a Teleoperate session
+/// that receives one later ends its stream with `RESOURCE_EXHAUSTED` itself.
 fn oversize_is_resource_exhausted<B>(
     mut res: tonic::codegen::http::Response<B>,
 ) -> tonic::codegen::http::Response<B> {

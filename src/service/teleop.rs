@@ -143,6 +143,15 @@ async fn run_session(
         let msg = match msg {
             Ok(Some(m)) => m,
             Ok(None) => break "client closed",
+            Err(e) if is_oversize(&e) => {
+                // The decoder cannot resume after a refused frame, so the stream ends; with
+                // RESOURCE_EXHAUSTED, as for an oversized first message or unary request.
+                tracing::warn!(robot = %start.robot, %peer, status = %e.message(), "oversized message");
+                let _ = tx
+                    .send(Err(Status::resource_exhausted(e.message().to_owned())))
+                    .await;
+                break "oversized message";
+            }
             Err(e) => {
                 let mut cause = String::new();
                 let mut src = std::error::Error::source(&e);
@@ -243,6 +252,11 @@ async fn run_session(
         reason = end_reason,
         "session end"
     );
+}
+
+/// Whether a receive error is tonic refusing a message above the decoding limit.
+fn is_oversize(e: &Status) -> bool {
+    e.code() == tonic::Code::OutOfRange && e.message().contains("message length too large")
 }
 
 /// Validates and resolves one command; the target pose is only advanced when it is valid.
