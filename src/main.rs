@@ -121,6 +121,9 @@ struct ServeArgs {
     /// PEM private key for TLS (with --tls-cert).
     #[arg(long, value_name = "FILE")]
     tls_key: Option<PathBuf>,
+    /// Runtime worker threads (default: one per core).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    workers: Option<u16>,
 }
 
 #[derive(clap::Args)]
@@ -159,6 +162,9 @@ struct BenchArgs {
     /// Bearer token (or the ELBOWROOM_TOKEN environment variable).
     #[arg(long, env = "ELBOWROOM_TOKEN")]
     token: Option<String>,
+    /// Runtime worker threads of the load generator (default: one per core).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    workers: Option<u16>,
 }
 
 #[derive(clap::Args)]
@@ -346,10 +352,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             .put_world(name, w)
             .map_err(|e| format!("world {name:?}: {e}"))?;
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| format!("tokio runtime: {e}"))?;
+    let rt = runtime(a.workers)?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&addr)
             .await
@@ -377,6 +380,17 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         tracing::info!("stopped");
         Ok(())
     })
+}
+
+/// A multi-threaded tokio runtime with `workers` threads (default: one per core).
+fn runtime(workers: Option<u16>) -> Result<tokio::runtime::Runtime, String> {
+    let mut b = tokio::runtime::Builder::new_multi_thread();
+    if let Some(n) = workers {
+        b.worker_threads(n.into());
+    }
+    b.enable_all()
+        .build()
+        .map_err(|e| format!("tokio runtime: {e}"))
 }
 
 fn bench_client(a: BenchArgs) -> Result<(), String> {
@@ -408,10 +422,7 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
         period: 2.0,
         token: a.token,
     };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| format!("tokio runtime: {e}"))?;
+    let rt = runtime(a.workers)?;
     let report = rt.block_on(run_bench(&settings))?;
     println!(
         "{} streams on {} connections x {} Hz x {} s against {}",
