@@ -4,6 +4,7 @@
 //! `world_from_tool = world_from_base * base_from_flange * flange_from_tool` reads right.
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, SVector, Translation3, UnitQuaternion};
+use wide::f64x4;
 
 /// The scalar type of every computation.
 pub type Real = f64;
@@ -44,6 +45,32 @@ pub fn wrap_angle(x: Real) -> Real {
 #[inline]
 pub fn angle_diff(a: Real, b: Real) -> Real {
     wrap_angle(a - b)
+}
+
+/// Largest `|x|` that [`sin_cos4`] hands to the vector kernel; beyond it std's exact reduction
+/// is used. The kernel's three-part Cody–Waite reduction is exact to ~1e-31·|x| absolute (see
+/// the sweep test), far below rounding of the results, for any joint angle a controller sends.
+const WIDE_SIN_COS_MAX: Real = 65536.0;
+
+/// `(sin, cos)` of four angles at once (`wide`'s SIMD kernel, Agner Fog's VCL algorithm):
+/// within 2 ulp of std, plus under 1e-26 absolute near the zeros (tested below).
+#[inline]
+pub(crate) fn sin_cos4(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
+    let v = f64x4::from(x);
+    // NaN fails the comparison and stays on the kernel, which returns NaN like std; ±∞ and
+    // huge angles go to std.
+    if v.abs().simd_gt(f64x4::splat(WIDE_SIN_COS_MAX)).any() {
+        return sin_cos4_std(x);
+    }
+    let (s, c) = v.sin_cos();
+    (s.to_array(), c.to_array())
+}
+
+#[cold]
+#[inline(never)]
+fn sin_cos4_std(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
+    let sc = x.map(Real::sin_cos);
+    (sc.map(|p| p.0), sc.map(|p| p.1))
 }
 
 /// Rotation about z by `q` radians, as a matrix.
@@ -217,6 +244,73 @@ mod tests {
         let mut refl = Matrix4::identity();
         refl[(0, 0)] = -1.0;
         assert!(pose_from_matrix(&refl).is_err());
+    }
+
+    /// `|got − want|` in units of `want`'s last place (the spacing at `|want|`).
+    fn ulps(got: Real, want: Real) -> Real {
+        if got == want || (got.is_nan() && want.is_nan()) {
+            return 0.0;
+        }
+        (got - want).abs() / (want.abs().next_up() - want.abs())
+    }
+
+    /// The accuracy [`sin_cos4`] documents, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
+    /// where the result is near a zero; bitwise std beyond the kernel's range and for ±∞.
+    #[test]
+    fn sin_cos4_is_within_2_ulp_of_std() {
+        let check = |x: [Real; 4]| {
+            let (s, c) = sin_cos4(x);
+            for j in 0..4 {
+                let (ws, wc) = x[j].sin_cos();
+                for (got, want) in [(s[j], ws), (c[j], wc)] {
+                    let ok = ulps(got, want) <= 2.0 || (got - want).abs() <= 1e-26;
+                    assert!(ok, "x = {:e}: {got:e} vs std {want:e}", x[j]);
+                    if x[j].abs() > WIDE_SIN_COS_MAX || x[j].is_nan() {
+                        assert!(got.to_bits() == want.to_bits() || want.is_nan() && got.is_nan());
+                    }
+                }
+            }
+        };
+        let n = if cfg!(debug_assertions) {
+            100_000
+        } else {
+            1_000_000
+        };
+        // Dense over a few turns, where joint angles live.
+        for k in 0..n {
+            let x = -4.0 * PI + 8.0 * PI * k as Real / n as Real;
+            check([x, -x, x * 1e-3, x * 1e-9]);
+        }
+        // The doubles next to every multiple of π/2 up to the kernel's limit: the hardest
+        // reductions.
+        let half_pi = PI / 2.0;
+        for k in 0..=(WIDE_SIN_COS_MAX / half_pi) as i64 {
+            let b = k as Real * half_pi;
+            check([b.next_down(), b, b.next_up(), -b.next_up()]);
+        }
+        // Random magnitudes up to far beyond the limit (those take the std fallback).
+        let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut uniform = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real
+        };
+        for _ in 0..n {
+            let x =
+                [0; 4].map(|_| (uniform() - 0.5) * (2.0 as Real).powi((uniform() * 40.0) as i32));
+            check(x);
+        }
+        let sub = Real::MIN_POSITIVE / 3.0;
+        check([0.0, -0.0, sub, -sub]);
+        check([5e-324, -5e-324, Real::MIN_POSITIVE, 1e-300]);
+        check([Real::NAN, Real::INFINITY, Real::NEG_INFINITY, 1e6]);
+        check([
+            WIDE_SIN_COS_MAX,
+            -WIDE_SIN_COS_MAX.next_up(),
+            1e300,
+            Real::MAX,
+        ]);
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! `R · Rz(q)`; the chain below uses that instead of general 4×4 products. A plain 4×4 DH product
 //! in the tests and the independent reference data in `tests/data/` check it.
 
-use crate::math::{JointVector, Mat3, Pose, Real, Vec3, pose_from_parts};
+use crate::math::{JointVector, Mat3, Pose, Real, Vec3, pose_from_parts, sin_cos4};
 use crate::robot::ArmModel;
 
 /// The points that fix the arm's links, base frame, metres.
@@ -20,10 +20,22 @@ pub struct ArmPoints {
     pub flange: Vec3,
 }
 
-/// `R · Rz(q) · Rx(σ·π/2)` for `σ = ±1`, or `R · Rz(q)` for `σ = 0`.
+/// `(sin q_i, cos q_i)` of all seven joints, in two four-lane calls rather than seven scalar
+/// ones (the scalar calls were ~80% of FK).
 #[inline(always)]
-pub(crate) fn step(r: &Mat3, q: Real, sigma: Real) -> Mat3 {
-    let (s, c) = q.sin_cos();
+pub(crate) fn joint_sin_cos(q: &JointVector) -> ([Real; 7], [Real; 7]) {
+    let (s0, c0) = sin_cos4([q[0], q[1], q[2], q[3]]);
+    let (s1, c1) = sin_cos4([q[4], q[5], q[6], 0.0]);
+    (
+        [s0[0], s0[1], s0[2], s0[3], s1[0], s1[1], s1[2]],
+        [c0[0], c0[1], c0[2], c0[3], c1[0], c1[1], c1[2]],
+    )
+}
+
+/// `R · Rz(q) · Rx(σ·π/2)` for `σ = ±1`, or `R · Rz(q)` for `σ = 0`, from `s = sin q`,
+/// `c = cos q`.
+#[inline(always)]
+pub(crate) fn step(r: &Mat3, s: Real, c: Real, sigma: Real) -> Mat3 {
     let m0 = r.column(0);
     let m1 = r.column(1);
     let a0 = m0 * c + m1 * s;
@@ -46,10 +58,11 @@ pub(crate) struct Chain {
 #[inline]
 pub(crate) fn chain(model: &ArmModel, q: &JointVector) -> Chain {
     let sg = model.alpha_signs();
+    let (s, c) = joint_sin_cos(q);
     let mut rot = [Mat3::identity(); 8];
     for i in 0..7 {
         let sigma = if i < 6 { sg[i] } else { 0.0 };
-        rot[i + 1] = step(&rot[i], q[i], sigma);
+        rot[i + 1] = step(&rot[i], s[i], c[i], sigma);
     }
     let shoulder = model.shoulder();
     let elbow = shoulder + rot[2].column(2) * model.d_se();
@@ -79,6 +92,7 @@ pub(crate) fn chain(model: &ArmModel, q: &JointVector) -> Chain {
 #[inline]
 pub fn forward_kinematics(model: &ArmModel, q: &JointVector) -> Pose {
     let sg = model.alpha_signs();
+    let (s, c) = joint_sin_cos(q);
     let mut r = Mat3::identity();
     let mut p = model.shoulder();
     for i in 0..7 {
@@ -91,7 +105,7 @@ pub fn forward_kinematics(model: &ArmModel, q: &JointVector) -> Pose {
             p += r.column(2) * model.d_wf();
         }
         let sigma = if i < 6 { sg[i] } else { 0.0 };
-        r = step(&r, q[i], sigma);
+        r = step(&r, s[i], c[i], sigma);
     }
     pose_from_parts(&r, &p)
 }
