@@ -4,7 +4,7 @@
 //! `world_from_tool = world_from_base * base_from_flange * flange_from_tool` reads right.
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, SVector, Translation3, UnitQuaternion};
-use wide::f64x4;
+use wide::{f64x2, f64x4};
 
 /// The scalar type of every computation.
 pub type Real = f64;
@@ -71,6 +71,19 @@ pub(crate) fn sin_cos4(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
 fn sin_cos4_std(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
     let sc = x.map(Real::sin_cos);
     (sc.map(|p| p.0), sc.map(|p| p.1))
+}
+
+/// `atan2(y, x)` lane-wise (`wide`'s SIMD kernel): within 2 ulp of std over the whole range,
+/// with std's results for signed zeros, infinities and NaN (tested below).
+#[inline]
+pub(crate) fn atan2_4(y: [Real; 4], x: [Real; 4]) -> [Real; 4] {
+    f64x4::from(y).atan2(f64x4::from(x)).to_array()
+}
+
+/// [`atan2_4`] on two lanes.
+#[inline]
+pub(crate) fn atan2_2(y: [Real; 2], x: [Real; 2]) -> [Real; 2] {
+    f64x2::from(y).atan2(f64x2::from(x)).to_array()
 }
 
 /// Rotation about z by `q` radians, as a matrix.
@@ -311,6 +324,83 @@ mod tests {
             1e300,
             Real::MAX,
         ]);
+    }
+
+    /// The accuracy [`atan2_4`] documents: ≤ 2 ulp of std everywhere, and std's special values.
+    #[test]
+    fn atan2_4_is_within_2_ulp_of_std() {
+        let check = |y: [Real; 4], x: [Real; 4]| {
+            let r = atan2_4(y, x);
+            let r2 = atan2_2([y[0], y[1]], [x[0], x[1]]);
+            for j in 0..4 {
+                let want = y[j].atan2(x[j]);
+                assert!(
+                    ulps(r[j], want) <= 2.0,
+                    "atan2({:e}, {:e}) = {:e} vs std {want:e}",
+                    y[j],
+                    x[j],
+                    r[j]
+                );
+                assert!(
+                    want.is_nan() || r[j].is_sign_negative() == want.is_sign_negative(),
+                    "{:e} {:e}",
+                    y[j],
+                    x[j]
+                );
+                if j < 2 {
+                    assert_eq!(r2[j].to_bits(), r[j].to_bits());
+                }
+            }
+        };
+        let mut seed = 0x2545_F491_4F6C_DD1D_u64;
+        let mut uniform = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real
+        };
+        let n = if cfg!(debug_assertions) {
+            200_000
+        } else {
+            2_000_000
+        };
+        for k in 0..n {
+            // Alternate comparable magnitudes (all four quadrants, every octant branch) with
+            // wildly different ones.
+            let spread = if k % 2 == 0 { 2 } else { 600 };
+            let mut v = || {
+                let e = (uniform() * spread as Real) as i32 - spread / 2;
+                (uniform() - 0.5) * (2.0 as Real).powi(e)
+            };
+            check([v(), v(), v(), v()], [v(), v(), v(), v()]);
+        }
+        // Dense round the unit circle.
+        for k in 0..n / 4 {
+            let t = -PI + 2.0 * PI * k as Real / (n / 4) as Real;
+            check(
+                [t.sin(), -t.sin(), 1e-3 * t.sin(), t.sin()],
+                [t.cos(), t.cos(), 1e-3 * t.cos(), -t.cos()],
+            );
+        }
+        let special = [
+            0.0,
+            -0.0,
+            5e-324,
+            -5e-324,
+            Real::MIN_POSITIVE,
+            1.0,
+            -1.0,
+            1e300,
+            -Real::MAX,
+            Real::INFINITY,
+            Real::NEG_INFINITY,
+            Real::NAN,
+        ];
+        for &y in &special {
+            for &x in &special {
+                check([y, x, y, -y], [x, y, -x, x]);
+            }
+        }
     }
 
     #[test]

@@ -14,11 +14,13 @@
 //!
 //! Branches: `GC = (sign q2, sign q4, sign q6)`, see [`Branch`]. The two shoulder (wrist)
 //! solutions of each `q4` sign are the exact flips `(q1 + π, −q2, q3 + π)`
-//! (`(q5 + π, −q6, q7 + π)`), so only two shoulder and two wrist decompositions are computed.
+//! (`(q5 + π, −q6, q7 + π)`). The two `q4` signs differ by sign flips of the matrices
+//! decomposed (see `IkTarget::decompose`), so one shoulder and one wrist decomposition serve all
+//! eight branches, and their atan2s run four lanes at a time.
 
 use crate::kinematics::SINGULAR_TOL;
 use crate::kinematics::elbow::{ElbowCircle, Unreachable, elbow_circle};
-use crate::math::{JointVector, Mat3, PI, Pose, Real, wrap_angle};
+use crate::math::{JointVector, Mat3, PI, Pose, Real, atan2_2, atan2_4, wrap_angle};
 use crate::robot::ArmModel;
 
 /// An IK branch: the signs of `(q2, q4, q6)`, encoded as an integer 0..7.
@@ -120,27 +122,48 @@ pub struct IkSolution {
     pub singular: Singularity,
 }
 
-/// ZYZ decomposition `M = Rz(a) Ry(b) Rz(c)` with `sin b ≥ 0`; returns `(a, b, c, sin b)`.
+/// The atan2 arguments of a ZYZ decomposition `M = Rz(a) Ry(b) Rz(c)` with `sin b ≥ 0`:
+/// `a = atan2(y[0], x[0])`, `b = atan2(y[1], x[1])`, `c = atan2(y[2], x[2])`, and `sin b`.
 ///
 /// `c` comes from the residual `Ry(b)ᵀ Rz(a)ᵀ M`, not from `M_31, M_32`, so `Rz(a)Ry(b)Rz(c)`
-/// reproduces `M` to rounding even when `sin b` is tiny and `a` is ill-determined.
-#[inline]
-fn zyz(m: &Mat3) -> (Real, Real, Real, Real) {
+/// reproduces `M` to rounding even when `sin b` is tiny and `a` is ill-determined. None of the
+/// three needs another's angle, so callers batch the atan2s of several decompositions.
+#[derive(Debug, Clone, Copy)]
+struct ZyzArgs {
+    y: [Real; 3],
+    x: [Real; 3],
+    sin_b: Real,
+}
+
+#[inline(always)]
+fn zyz_args(m: &Mat3) -> ZyzArgs {
     let (m13, m23, m33) = (m[(0, 2)], m[(1, 2)], m[(2, 2)]);
     let sb = (m13 * m13 + m23 * m23).sqrt();
-    let b = sb.atan2(m33);
-    // (cos a, sin a) straight from the third column; no trig needed.
-    let (a, ca, sa) = if sb == 0.0 {
-        (0.0, 1.0, 0.0)
+    // (cos a, sin a) straight from the third column; no trig needed. At sb = 0 the first
+    // pivot is 0 by convention (atan2(0, 1)).
+    let (ya, xa, ca, sa) = if sb == 0.0 {
+        (0.0, 1.0, 1.0, 0.0)
     } else {
-        (m23.atan2(m13), m13 / sb, m23 / sb)
+        (m23, m13, m13 / sb, m23 / sb)
     };
     // Use the normalised (sin b, cos b) pair so the residual is an exact z rotation.
     let nb = (sb * sb + m33 * m33).sqrt();
     let (sbn, cbn) = (sb / nb, m33 / nb);
     let n11 = cbn * (ca * m[(0, 0)] + sa * m[(1, 0)]) - sbn * m[(2, 0)];
     let n21 = -sa * m[(0, 0)] + ca * m[(1, 0)];
-    (a, b, n21.atan2(n11), sbn)
+    ZyzArgs {
+        y: [ya, sb, n21],
+        x: [xa, m33, n11],
+        sin_b: sbn,
+    }
+}
+
+/// ZYZ decomposition of `m`; returns `(a, b, c, sin b)` (see [`ZyzArgs`]).
+#[cfg(test)]
+fn zyz(m: &Mat3) -> (Real, Real, Real, Real) {
+    let z = zyz_args(m);
+    let r = atan2_4([z.y[0], z.y[1], z.y[2], 0.0], [z.x[0], z.x[1], z.x[2], 1.0]);
+    (r[0], r[1], r[2], z.sin_b)
 }
 
 /// `Rz(q4)` from its cosine and sine.
@@ -156,10 +179,12 @@ pub struct IkTarget {
     /// The elbow circle of the pose.
     pub circle: ElbowCircle,
     r07: Mat3,
+    /// `R_07 · C_wᵀ` and `Rz(|q4|) · R_elbow`: the α-independent factors of the wrist matrix.
+    r07_wrist: Mat3,
+    rz4_elbow: Mat3,
     /// `|q4|`.
     q4_abs: Real,
-    /// `cos q4` and `|sin q4|`, kept so `Rz(q4)` needs no trig.
-    c4: Real,
+    /// `|sin q4|`, for the elbow singularity flag.
     s4_abs: Real,
 }
 
@@ -177,11 +202,13 @@ impl IkTarget {
         // folded arm, where acos would not.
         let c4 = -s[2] * s[3] * circle.cos_elbow;
         let s4 = circle.length * circle.radius / (model.d_se() * model.d_ew());
+        let r07 = *base_from_flange.rotation.to_rotation_matrix().matrix();
         Ok(IkTarget {
             circle,
-            r07: *base_from_flange.rotation.to_rotation_matrix().matrix(),
+            r07,
+            r07_wrist: r07 * model.c_wrist().transpose(),
+            rz4_elbow: rot_z_cs(c4, s4) * model.r_elbow(),
             q4_abs: s4.atan2(c4),
-            c4,
             s4_abs: s4,
         })
     }
@@ -212,89 +239,39 @@ impl IkTarget {
         Mat3::from_columns(&[ey.cross(&nu), ey, nu])
     }
 
-    /// Solves the two shoulder and two wrist decompositions for elbow-sign `s4` and writes the
-    /// four solutions with that `q4` sign.
-    #[inline]
-    fn solve_elbow_sign(&self, model: &ArmModel, alpha: Real, s4: Real) -> [IkSolution; 4] {
-        let s = model.alpha_signs();
-        let q4 = s4 * self.q4_abs;
-        let r03 = self.shoulder_rotation(model, alpha, s4);
-        let (a1, b1, c1, sin_b1) = zyz(&(r03 * model.c_shoulder().transpose()));
-        let r04 = r03 * rot_z_cs(self.c4, s4 * self.s4_abs) * model.r_elbow();
-        let (a2, b2, c2, sin_b2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
-        let tau_s = -s[0] * s[1];
-        let tau_w = -s[4] * s[5];
-        // (q1, q2, q3) and its flip; likewise the wrist.
-        let shoulder = [
-            [a1, -s[0] * b1, tau_s * c1],
-            [a1 + PI, s[0] * b1, tau_s * (c1 + PI)],
-        ];
-        let wrist = [
-            [a2, -s[4] * b2, tau_w * c2],
-            [a2 + PI, s[4] * b2, tau_w * (c2 + PI)],
-        ];
-        let elbow_singular = self.s4_abs < SINGULAR_TOL;
-        let mut out = [IkSolution {
-            q: JointVector::zeros(),
-            branch: Branch(0),
-            singular: Singularity::default(),
-        }; 4];
-        // Signs the decomposition was asked for: zyz gives sin b ≥ 0, so the first shoulder
-        // solution has sign(q2) = −σ1 and its flip σ1 (likewise the wrist). Labelling by the
-        // intended sign keeps all eight slots distinct even when a hinge is exactly 0.
-        let g2 = [-s[0], s[0]];
-        let g6 = [-s[4], s[4]];
-        let mut k = 0;
-        for (sh, g2) in shoulder.iter().zip(g2) {
-            for (wr, g6) in wrist.iter().zip(g6) {
-                let q = JointVector::from([
-                    wrap_angle(sh[0]),
-                    wrap_angle(sh[1]),
-                    wrap_angle(sh[2]),
-                    q4,
-                    wrap_angle(wr[0]),
-                    wrap_angle(wr[1]),
-                    wrap_angle(wr[2]),
-                ]);
-                out[k] = IkSolution {
-                    q,
-                    branch: Branch::from_signs(g2, s4, g6),
-                    singular: Singularity {
-                        shoulder: sin_b1 < SINGULAR_TOL,
-                        elbow: elbow_singular,
-                        wrist: sin_b2 < SINGULAR_TOL,
-                        reference: self.circle.reference_singular,
-                    },
-                };
-                k += 1;
-            }
-        }
-        out
+    /// The shoulder and wrist ZYZ arguments at `alpha` for the positive elbow sign.
+    ///
+    /// The negative sign needs no second decomposition: `R_03` only turns by `Ry(π)` (columns
+    /// 0 and 2 negated, as [`Self::shoulder_rotation`] shows), and with the twists all ±π/2 that
+    /// makes the shoulder matrix `M_s·Rz(π)` and the wrist matrix `Rz(π)·M_w` exactly. So `q1`,
+    /// `q2`, `q6` are shared, `q3` (and `q5`) take the atan2 of negated arguments, and `q7` is
+    /// shared (see [`Self::angles`]).
+    #[inline(always)]
+    fn decompose(&self, model: &ArmModel, alpha: Real) -> (ZyzArgs, ZyzArgs) {
+        let r03 = self.shoulder_rotation(model, alpha, 1.0);
+        let shoulder = zyz_args(&(r03 * model.c_shoulder().transpose()));
+        let r04 = r03 * self.rz4_elbow;
+        let wrist = zyz_args(&(r04.transpose() * self.r07_wrist));
+        (shoulder, wrist)
     }
 
-    /// All eight solutions at elbow angle `alpha` (radians), indexed by [`Branch::index`].
-    #[inline]
-    pub fn solve(&self, model: &ArmModel, alpha: Real) -> [IkSolution; 8] {
-        let pos = self.solve_elbow_sign(model, alpha, 1.0);
-        let neg = self.solve_elbow_sign(model, alpha, -1.0);
-        let mut out = [pos[0]; 8];
-        for sol in pos.into_iter().chain(neg) {
-            out[sol.branch.index() as usize] = sol;
-        }
-        out
-    }
-
-    /// The solution on one branch at elbow angle `alpha` (radians).
-    #[inline]
-    pub fn solve_branch(&self, model: &ArmModel, alpha: Real, branch: Branch) -> IkSolution {
+    /// Builds the solution on `branch` from the ZYZ angles of its elbow sign.
+    #[inline(always)]
+    fn assemble(
+        &self,
+        model: &ArmModel,
+        branch: Branch,
+        shoulder: [Real; 3],
+        wrist: [Real; 3],
+        sin_b: [Real; 2],
+    ) -> IkSolution {
         let [g2, g4, g6] = branch.signs();
         let s = model.alpha_signs();
-        let q4 = g4 * self.q4_abs;
-        let r03 = self.shoulder_rotation(model, alpha, g4);
-        let (a1, b1, c1, sin_b1) = zyz(&(r03 * model.c_shoulder().transpose()));
-        let r04 = r03 * rot_z_cs(self.c4, g4 * self.s4_abs) * model.r_elbow();
-        let (a2, b2, c2, sin_b2) = zyz(&(r04.transpose() * self.r07 * model.c_wrist().transpose()));
+        let [a1, b1, c1] = shoulder;
+        let [a2, b2, c2] = wrist;
         // zyz gives b ≥ 0, i.e. q2 = −σ1 b has sign −σ1; flip when the branch wants the other.
+        // Labelling by the intended sign keeps all eight slots distinct even when a hinge is
+        // exactly 0.
         let (q1, q2, q3) = if -s[0] * g2 > 0.0 {
             (a1, -s[0] * b1, c1)
         } else {
@@ -309,7 +286,7 @@ impl IkTarget {
             wrap_angle(q1),
             wrap_angle(q2),
             wrap_angle(-s[0] * s[1] * q3),
-            q4,
+            g4 * self.q4_abs,
             wrap_angle(q5),
             wrap_angle(q6),
             wrap_angle(-s[4] * s[5] * q7),
@@ -318,12 +295,84 @@ impl IkTarget {
             q,
             branch,
             singular: Singularity {
-                shoulder: sin_b1 < SINGULAR_TOL,
+                shoulder: sin_b[0] < SINGULAR_TOL,
                 elbow: self.s4_abs < SINGULAR_TOL,
-                wrist: sin_b2 < SINGULAR_TOL,
+                wrist: sin_b[1] < SINGULAR_TOL,
                 reference: self.circle.reference_singular,
             },
         }
+    }
+
+    /// All eight solutions at elbow angle `alpha` (radians), indexed by [`Branch::index`].
+    #[inline]
+    pub fn solve(&self, model: &ArmModel, alpha: Real) -> [IkSolution; 8] {
+        let (sh, wr) = self.decompose(model, alpha);
+        let wx = wrist_negative_lane(&wr);
+        // Eight atan2s in two calls: shoulder (a, b, c₊, c₋), wrist (a₊, b, c₊, x₋).
+        let s = atan2_4(
+            [sh.y[0], sh.y[1], sh.y[2], -sh.y[2]],
+            [sh.x[0], sh.x[1], sh.x[2], -sh.x[2]],
+        );
+        let w = atan2_4(
+            [wr.y[0], wr.y[1], wr.y[2], wx.0],
+            [wr.x[0], wr.x[1], wr.x[2], wx.1],
+        );
+        let wrist_neg = if wr.y[1] != 0.0 {
+            [w[3], w[1], w[2]]
+        } else {
+            [w[0], w[1], w[3]]
+        };
+        let sin_b = [sh.sin_b, wr.sin_b];
+        Branch::ALL.map(|b| {
+            if b.index() & 2 == 0 {
+                self.assemble(model, b, [s[0], s[1], s[2]], [w[0], w[1], w[2]], sin_b)
+            } else {
+                self.assemble(model, b, [s[0], s[1], s[3]], wrist_neg, sin_b)
+            }
+        })
+    }
+
+    /// The solution on one branch at elbow angle `alpha` (radians).
+    #[inline]
+    pub fn solve_branch(&self, model: &ArmModel, alpha: Real, branch: Branch) -> IkSolution {
+        let (sh, wr) = self.decompose(model, alpha);
+        let negative = branch.index() & 2 != 0;
+        // The same atan2 arguments as `solve` uses for this elbow sign, so both agree exactly.
+        let (cy, cx) = if negative {
+            (-sh.y[2], -sh.x[2])
+        } else {
+            (sh.y[2], sh.x[2])
+        };
+        let wx = wrist_negative_lane(&wr);
+        let (mut wa, mut wc) = ((wr.y[0], wr.x[0]), (wr.y[2], wr.x[2]));
+        if negative {
+            if wr.y[1] != 0.0 {
+                wa = wx;
+            } else {
+                wc = wx;
+            }
+        }
+        let r = atan2_4([sh.y[0], sh.y[1], cy, wa.0], [sh.x[0], sh.x[1], cx, wa.1]);
+        let w = atan2_2([wr.y[1], wc.0], [wr.x[1], wc.1]);
+        self.assemble(
+            model,
+            branch,
+            [r[0], r[1], r[2]],
+            [r[3], w[0], w[1]],
+            [sh.sin_b, wr.sin_b],
+        )
+    }
+}
+
+/// The one wrist atan2 argument pair that differs for the negative elbow sign (rows 0 and 1 of
+/// the wrist matrix negated): the first pivot's, or at an exact wrist singularity (where that
+/// pivot is 0 by convention) the residual's.
+#[inline(always)]
+fn wrist_negative_lane(w: &ZyzArgs) -> (Real, Real) {
+    if w.y[1] != 0.0 {
+        (-w.y[0], -w.x[0])
+    } else {
+        (-w.y[2], -w.x[2])
     }
 }
 
@@ -384,6 +433,37 @@ mod tests {
                 let (a2, b2, c2, _) = zyz(&m);
                 let back = rot_z(a2) * rot_y(b2) * rot_z(c2);
                 assert!((back - m).abs().max() < 1e-14, "b = {b}");
+            }
+        }
+    }
+
+    /// The negative elbow sign reuses the positive sign's decomposition (see
+    /// `IkTarget::decompose`); check that against decomposing its own matrices.
+    #[test]
+    fn negative_elbow_sign_matches_its_own_decomposition() {
+        for name in PRESET_NAMES {
+            let m = preset(name).unwrap();
+            for k in 0..300 {
+                let q = JointVector::from_fn(|i, _| ((k * 17 + i * 3) as Real * 0.613).sin() * 3.1);
+                let pose = forward_kinematics(&m, &q);
+                let alpha = elbow_angle(&m, &q);
+                let t = IkTarget::new(&m, &pose).unwrap();
+                let r03 = t.shoulder_rotation(&m, alpha, -1.0);
+                let (c4, s4) = (t.q4_abs.cos(), -t.q4_abs.sin());
+                let r04 = r03 * rot_z_cs(c4, s4) * m.r_elbow();
+                let (a1, b1, c1, sb1) = zyz(&(r03 * m.c_shoulder().transpose()));
+                let (a2, b2, c2, sb2) = zyz(&(r04.transpose() * t.r07_wrist));
+                let sols = t.solve(&m, alpha);
+                for b in Branch::ALL.into_iter().filter(|b| b.index() & 2 != 0) {
+                    let want = t.assemble(&m, b, [a1, b1, c1], [a2, b2, c2], [sb1, sb2]);
+                    for got in [sols[b.index() as usize], t.solve_branch(&m, alpha, b)] {
+                        let err = (0..7)
+                            .map(|j| angle_diff(got.q[j], want.q[j]).abs())
+                            .fold(0.0, Real::max);
+                        assert!(err < 1e-9, "{name} {k} branch {b}: {err}");
+                        assert_eq!(got.singular, want.singular);
+                    }
+                }
             }
         }
     }
