@@ -37,6 +37,14 @@ pub fn wrap_angle(x: Real) -> Real {
     if x > -PI && x <= PI {
         return x;
     }
+    // One turn off (IK's `a + π` flips): `x ∓ 2π` is exact there (Sterbenz), and so is the
+    // remainder below, so this is the same value without the `fmod` call.
+    if x > PI && x <= 2.0 * PI {
+        return x - 2.0 * PI;
+    }
+    if x > -2.0 * PI && x <= -PI {
+        return x + 2.0 * PI;
+    }
     let y = x.rem_euclid(2.0 * PI); // [0, 2π)
     if y > PI { y - 2.0 * PI } else { y }
 }
@@ -226,6 +234,26 @@ mod tests {
         }
         assert_eq!(wrap_angle(PI), PI);
         assert_eq!(wrap_angle(-PI), PI);
+        // The one-turn shortcut gives what the remainder gives, bit for bit.
+        let slow = |x: Real| {
+            let y = x.rem_euclid(2.0 * PI);
+            if y > PI { y - 2.0 * PI } else { y }
+        };
+        for k in 0..=200_000 {
+            let x = PI + PI * k as Real / 200_000.0;
+            for x in [
+                x,
+                x.next_down(),
+                x.next_up(),
+                -x,
+                -x.next_up(),
+                -x.next_down(),
+            ] {
+                if x.abs() > PI || x == -PI {
+                    assert_eq!(wrap_angle(x).to_bits(), slow(x).to_bits(), "{x:e}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -151,6 +151,7 @@ fn triangle_area(a: Real, b: Real, c: Real) -> Real {
 /// # Errors
 /// [`Unreachable`] when `‖W − S‖` is outside `[|d_se − d_ew|, d_se + d_ew]` (beyond
 /// [`REACH_TOL`]), or zero.
+#[inline]
 pub fn elbow_circle_at_wrist(model: &ArmModel, wrist: &Vec3) -> Result<ElbowCircle, Unreachable> {
     let shoulder = model.shoulder();
     let (d_se, d_ew) = (model.d_se(), model.d_ew());
@@ -200,6 +201,7 @@ pub fn elbow_circle_at_wrist(model: &ArmModel, wrist: &Vec3) -> Result<ElbowCirc
 ///
 /// # Errors
 /// [`Unreachable`] as [`elbow_circle_at_wrist`].
+#[inline]
 pub fn elbow_circle(model: &ArmModel, base_from_flange: &Pose) -> Result<ElbowCircle, Unreachable> {
     let z7 = base_from_flange.rotation * Vec3::z();
     let wrist = base_from_flange.translation.vector - z7 * model.d_wf();

@@ -193,7 +193,7 @@ impl IkTarget {
     ///
     /// # Errors
     /// [`Unreachable`] when the wrist is out of the arm's reach.
-    #[inline]
+    #[inline(always)]
     pub fn new(model: &ArmModel, base_from_flange: &Pose) -> Result<IkTarget, Unreachable> {
         let circle = elbow_circle(model, base_from_flange)?;
         let s = model.alpha_signs();
@@ -323,13 +323,18 @@ impl IkTarget {
             [w[0], w[1], w[3]]
         };
         let sin_b = [sh.sin_b, wr.sin_b];
-        Branch::ALL.map(|b| {
-            if b.index() & 2 == 0 {
-                self.assemble(model, b, [s[0], s[1], s[2]], [w[0], w[1], w[2]], sin_b)
-            } else {
-                self.assemble(model, b, [s[0], s[1], s[3]], wrist_neg, sin_b)
-            }
-        })
+        let pos = ([s[0], s[1], s[2]], [w[0], w[1], w[2]]);
+        let neg = ([s[0], s[1], s[3]], wrist_neg);
+        let mut out = [IkSolution {
+            q: JointVector::zeros(),
+            branch: Branch(0),
+            singular: Singularity::default(),
+        }; 8];
+        for (slot, b) in out.iter_mut().zip(Branch::ALL) {
+            let (sh, wr) = if b.index() & 2 == 0 { pos } else { neg };
+            *slot = self.assemble(model, b, sh, wr, sin_b);
+        }
+        out
     }
 
     /// The solution on one branch at elbow angle `alpha` (radians).
