@@ -4,7 +4,7 @@
 //! `world_from_tool = world_from_base * base_from_flange * flange_from_tool` reads right.
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, SVector, Translation3, UnitQuaternion};
-use wide::{f64x2, f64x4};
+use wide::{f64x2, f64x4, f64x8};
 
 /// The scalar type of every computation.
 pub type Real = f64;
@@ -55,28 +55,28 @@ pub fn angle_diff(a: Real, b: Real) -> Real {
     wrap_angle(a - b)
 }
 
-/// Largest `|x|` that [`sin_cos4`] hands to the vector kernel; beyond it std's exact reduction
+/// Largest `|x|` that [`sin_cos8`] hands to the vector kernel; beyond it std's exact reduction
 /// is used. The kernel's three-part Cody–Waite reduction is exact to ~1e-31·|x| absolute (see
 /// the sweep test), far below rounding of the results, for any joint angle a controller sends.
 const WIDE_SIN_COS_MAX: Real = 65536.0;
 
-/// `(sin, cos)` of four angles at once (`wide`'s SIMD kernel, Agner Fog's VCL algorithm):
+/// `(sin, cos)` of eight angles at once (`wide`'s SIMD kernel, Agner Fog's VCL algorithm):
 /// within 2 ulp of std, plus under 1e-26 absolute near the zeros (tested below).
+///
+/// Eight lanes in one body rather than two four-lane calls: the four SSE2 halves interleave.
 #[inline]
-pub(crate) fn sin_cos4(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
-    let v = f64x4::from(x);
-    // NaN fails the comparison and stays on the kernel, which returns NaN like std; ±∞ and
-    // huge angles go to std.
-    if v.abs().simd_gt(f64x4::splat(WIDE_SIN_COS_MAX)).any() {
-        return sin_cos4_std(x);
+pub(crate) fn sin_cos8(x: [Real; 8]) -> ([Real; 8], [Real; 8]) {
+    let (s, c) = f64x8::from(x).sin_cos();
+    // NaN passes and gets the kernel's NaN, like std; ±∞ and huge angles are redone by std.
+    if x.iter().fold(0.0, |m: Real, v| m.max(v.abs())) > WIDE_SIN_COS_MAX {
+        return sin_cos8_std(x);
     }
-    let (s, c) = v.sin_cos();
     (s.to_array(), c.to_array())
 }
 
 #[cold]
 #[inline(never)]
-fn sin_cos4_std(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
+fn sin_cos8_std(x: [Real; 8]) -> ([Real; 8], [Real; 8]) {
     let sc = x.map(Real::sin_cos);
     (sc.map(|p| p.0), sc.map(|p| p.1))
 }
@@ -84,11 +84,17 @@ fn sin_cos4_std(x: [Real; 4]) -> ([Real; 4], [Real; 4]) {
 /// `atan2(y, x)` lane-wise (`wide`'s SIMD kernel): within 2 ulp of std over the whole range,
 /// with std's results for signed zeros, infinities and NaN (tested below).
 #[inline]
+pub(crate) fn atan2_8(y: [Real; 8], x: [Real; 8]) -> [Real; 8] {
+    f64x8::from(y).atan2(f64x8::from(x)).to_array()
+}
+
+/// [`atan2_8`] on four lanes.
+#[inline]
 pub(crate) fn atan2_4(y: [Real; 4], x: [Real; 4]) -> [Real; 4] {
     f64x4::from(y).atan2(f64x4::from(x)).to_array()
 }
 
-/// [`atan2_4`] on two lanes.
+/// [`atan2_8`] on two lanes.
 #[inline]
 pub(crate) fn atan2_2(y: [Real; 2], x: [Real; 2]) -> [Real; 2] {
     f64x2::from(y).atan2(f64x2::from(x)).to_array()
@@ -295,13 +301,15 @@ mod tests {
         (got - want).abs() / (want.abs().next_up() - want.abs())
     }
 
-    /// The accuracy [`sin_cos4`] documents, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
+    /// The accuracy [`sin_cos8`] documents, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
     /// where the result is near a zero; bitwise std beyond the kernel's range and for ±∞.
     #[test]
-    fn sin_cos4_is_within_2_ulp_of_std() {
-        let check = |x: [Real; 4]| {
-            let (s, c) = sin_cos4(x);
-            for j in 0..4 {
+    fn sin_cos8_is_within_2_ulp_of_std() {
+        let check = |x4: [Real; 4]| {
+            // Each input in two lanes of different halves, so every lane position is exercised.
+            let x = [x4[0], x4[1], x4[2], x4[3], x4[3], x4[2], x4[1], x4[0]];
+            let (s, c) = sin_cos8(x);
+            for j in 0..8 {
                 let (ws, wc) = x[j].sin_cos();
                 for (got, want) in [(s[j], ws), (c[j], wc)] {
                     let ok = ulps(got, want) <= 2.0 || (got - want).abs() <= 1e-26;
@@ -354,13 +362,20 @@ mod tests {
         ]);
     }
 
-    /// The accuracy [`atan2_4`] documents: ≤ 2 ulp of std everywhere, and std's special values.
+    /// The accuracy [`atan2_8`] documents: ≤ 2 ulp of std everywhere, and std's special values.
     #[test]
-    fn atan2_4_is_within_2_ulp_of_std() {
+    fn atan2_is_within_2_ulp_of_std() {
         let check = |y: [Real; 4], x: [Real; 4]| {
             let r = atan2_4(y, x);
             let r2 = atan2_2([y[0], y[1]], [x[0], x[1]]);
+            let r8 = atan2_8(
+                [y[0], y[1], y[2], y[3], y[3], y[2], y[1], y[0]],
+                [x[0], x[1], x[2], x[3], x[3], x[2], x[1], x[0]],
+            );
             for j in 0..4 {
+                // The two-, four- and eight-lane kernels are one algorithm, lane by lane.
+                assert_eq!(r8[j].to_bits(), r[j].to_bits());
+                assert_eq!(r8[7 - j].to_bits(), r[j].to_bits());
                 let want = y[j].atan2(x[j]);
                 assert!(
                     ulps(r[j], want) <= 2.0,

@@ -4,7 +4,7 @@
 //! `R · Rz(q)`; the chain below uses that instead of general 4×4 products. A plain 4×4 DH product
 //! in the tests and the independent reference data in `tests/data/` check it.
 
-use crate::math::{JointVector, Mat3, Pose, Real, Vec3, pose_from_parts, sin_cos4};
+use crate::math::{JointVector, Mat3, Pose, Real, Vec3, pose_from_parts, sin_cos8};
 use crate::robot::ArmModel;
 
 /// The points that fix the arm's links, base frame, metres.
@@ -24,11 +24,10 @@ pub struct ArmPoints {
 /// ones (the scalar calls were ~80% of FK).
 #[inline(always)]
 pub(crate) fn joint_sin_cos(q: &JointVector) -> ([Real; 7], [Real; 7]) {
-    let (s0, c0) = sin_cos4([q[0], q[1], q[2], q[3]]);
-    let (s1, c1) = sin_cos4([q[4], q[5], q[6], 0.0]);
+    let (s, c) = sin_cos8([q[0], q[1], q[2], q[3], q[4], q[5], q[6], 0.0]);
     (
-        [s0[0], s0[1], s0[2], s0[3], s1[0], s1[1], s1[2]],
-        [c0[0], c0[1], c0[2], c0[3], c1[0], c1[1], c1[2]],
+        [s[0], s[1], s[2], s[3], s[4], s[5], s[6]],
+        [c[0], c[1], c[2], c[3], c[4], c[5], c[6]],
     )
 }
 

@@ -20,7 +20,7 @@
 
 use crate::kinematics::SINGULAR_TOL;
 use crate::kinematics::elbow::{ElbowCircle, Unreachable, elbow_circle};
-use crate::math::{JointVector, Mat3, PI, Pose, Real, atan2_2, atan2_4, wrap_angle};
+use crate::math::{JointVector, Mat3, PI, Pose, Real, atan2_2, atan2_4, atan2_8, wrap_angle};
 use crate::robot::ArmModel;
 
 /// An IK branch: the signs of `(q2, q4, q6)`, encoded as an integer 0..7.
@@ -308,15 +308,16 @@ impl IkTarget {
     pub fn solve(&self, model: &ArmModel, alpha: Real) -> [IkSolution; 8] {
         let (sh, wr) = self.decompose(model, alpha);
         let wx = wrist_negative_lane(&wr);
-        // Eight atan2s in two calls: shoulder (a, b, c₊, c₋), wrist (a₊, b, c₊, x₋).
-        let s = atan2_4(
-            [sh.y[0], sh.y[1], sh.y[2], -sh.y[2]],
-            [sh.x[0], sh.x[1], sh.x[2], -sh.x[2]],
+        // Eight atan2s in one call: shoulder (a, b, c₊, c₋), wrist (a₊, b, c₊, x₋).
+        let r = atan2_8(
+            [
+                sh.y[0], sh.y[1], sh.y[2], -sh.y[2], wr.y[0], wr.y[1], wr.y[2], wx.0,
+            ],
+            [
+                sh.x[0], sh.x[1], sh.x[2], -sh.x[2], wr.x[0], wr.x[1], wr.x[2], wx.1,
+            ],
         );
-        let w = atan2_4(
-            [wr.y[0], wr.y[1], wr.y[2], wx.0],
-            [wr.x[0], wr.x[1], wr.x[2], wx.1],
-        );
+        let (s, w) = ([r[0], r[1], r[2], r[3]], [r[4], r[5], r[6], r[7]]);
         let wrist_neg = if wr.y[1] != 0.0 {
             [w[3], w[1], w[2]]
         } else {
