@@ -139,9 +139,9 @@ pub fn reference_frame(reference: &ReferenceDirection, z: &Vec3) -> (Vec3, Vec3,
 /// Area of a triangle with sides `a, b, c` (Kahan, "Miscalculating area and angles of a
 /// needle-like triangle"); 0 for a degenerate or rounding-infeasible triangle.
 fn triangle_area(a: Real, b: Real, c: Real) -> Real {
-    let mut s = [a, b, c];
-    s.sort_by(|x, y| y.total_cmp(x));
-    let [a, b, c] = s;
+    // Descending order by min/max selection (branch-free; the sides are never NaN or −0).
+    let (hi, lo) = (a.max(b), a.min(b));
+    let (a, b, c) = (hi.max(c), lo.max(hi.min(c)), lo.min(c));
     let p = (a + (b + c)) * (c - (a - b)) * (c + (a - b)) * (a + (b - c));
     0.25 * p.max(0.0).sqrt()
 }

@@ -208,7 +208,7 @@ impl IkTarget {
             r07,
             r07_wrist: r07 * model.c_wrist().transpose(),
             rz4_elbow: rot_z_cs(c4, s4) * model.r_elbow(),
-            q4_abs: s4.atan2(c4),
+            q4_abs: atan2_2([s4, s4], [c4, c4])[0],
             s4_abs: s4,
         })
     }
