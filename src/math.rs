@@ -4,6 +4,7 @@
 //! `world_from_tool = world_from_base * base_from_flange * flange_from_tool` reads right.
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, SVector, Translation3, UnitQuaternion};
+use wide::{f64x2, f64x4, f64x8};
 
 /// The scalar type of every computation.
 pub type Real = f64;
@@ -36,6 +37,14 @@ pub fn wrap_angle(x: Real) -> Real {
     if x > -PI && x <= PI {
         return x;
     }
+    // One turn off (IK's `a + π` flips): `x ∓ 2π` is exact there (Sterbenz), and so is the
+    // remainder below, so this is the same value without the `fmod` call.
+    if x > PI && x <= 2.0 * PI {
+        return x - 2.0 * PI;
+    }
+    if x > -2.0 * PI && x <= -PI {
+        return x + 2.0 * PI;
+    }
     let y = x.rem_euclid(2.0 * PI); // [0, 2π)
     if y > PI { y - 2.0 * PI } else { y }
 }
@@ -44,6 +53,51 @@ pub fn wrap_angle(x: Real) -> Real {
 #[inline]
 pub fn angle_diff(a: Real, b: Real) -> Real {
     wrap_angle(a - b)
+}
+
+/// Largest `|x|` that [`sin_cos8`] hands to the vector kernel; beyond it std's exact reduction
+/// is used. The kernel's three-part Cody–Waite reduction is exact to ~1e-31·|x| absolute (see
+/// the sweep test), far below rounding of the results, for any joint angle a controller sends.
+const WIDE_SIN_COS_MAX: Real = 65536.0;
+
+/// `(sin, cos)` of eight angles at once (`wide`'s SIMD kernel, Agner Fog's VCL algorithm):
+/// within 2 ulp of std, plus under 1e-26 absolute near the zeros (tested below).
+///
+/// Eight lanes in one body rather than two four-lane calls: the four SSE2 halves interleave.
+#[inline]
+pub(crate) fn sin_cos8(x: [Real; 8]) -> ([Real; 8], [Real; 8]) {
+    let (s, c) = f64x8::from(x).sin_cos();
+    // NaN passes and gets the kernel's NaN, like std; ±∞ and huge angles are redone by std.
+    if x.iter().fold(0.0, |m: Real, v| m.max(v.abs())) > WIDE_SIN_COS_MAX {
+        return sin_cos8_std(x);
+    }
+    (s.to_array(), c.to_array())
+}
+
+#[cold]
+#[inline(never)]
+fn sin_cos8_std(x: [Real; 8]) -> ([Real; 8], [Real; 8]) {
+    let sc = x.map(Real::sin_cos);
+    (sc.map(|p| p.0), sc.map(|p| p.1))
+}
+
+/// `atan2(y, x)` lane-wise (`wide`'s SIMD kernel): within 2 ulp of std over the whole range,
+/// with std's results for signed zeros, infinities and NaN (tested below).
+#[inline]
+pub(crate) fn atan2_8(y: [Real; 8], x: [Real; 8]) -> [Real; 8] {
+    f64x8::from(y).atan2(f64x8::from(x)).to_array()
+}
+
+/// [`atan2_8`] on four lanes.
+#[inline]
+pub(crate) fn atan2_4(y: [Real; 4], x: [Real; 4]) -> [Real; 4] {
+    f64x4::from(y).atan2(f64x4::from(x)).to_array()
+}
+
+/// [`atan2_8`] on two lanes.
+#[inline]
+pub(crate) fn atan2_2(y: [Real; 2], x: [Real; 2]) -> [Real; 2] {
+    f64x2::from(y).atan2(f64x2::from(x)).to_array()
 }
 
 /// Rotation about z by `q` radians, as a matrix.
@@ -186,6 +240,26 @@ mod tests {
         }
         assert_eq!(wrap_angle(PI), PI);
         assert_eq!(wrap_angle(-PI), PI);
+        // The one-turn shortcut gives what the remainder gives, bit for bit.
+        let slow = |x: Real| {
+            let y = x.rem_euclid(2.0 * PI);
+            if y > PI { y - 2.0 * PI } else { y }
+        };
+        for k in 0..=200_000 {
+            let x = PI + PI * k as Real / 200_000.0;
+            for x in [
+                x,
+                x.next_down(),
+                x.next_up(),
+                -x,
+                -x.next_up(),
+                -x.next_down(),
+            ] {
+                if x.abs() > PI || x == -PI {
+                    assert_eq!(wrap_angle(x).to_bits(), slow(x).to_bits(), "{x:e}");
+                }
+            }
+        }
     }
 
     #[test]
@@ -217,6 +291,159 @@ mod tests {
         let mut refl = Matrix4::identity();
         refl[(0, 0)] = -1.0;
         assert!(pose_from_matrix(&refl).is_err());
+    }
+
+    /// `|got − want|` in units of `want`'s last place (the spacing at `|want|`).
+    fn ulps(got: Real, want: Real) -> Real {
+        if got == want || (got.is_nan() && want.is_nan()) {
+            return 0.0;
+        }
+        (got - want).abs() / (want.abs().next_up() - want.abs())
+    }
+
+    /// The accuracy [`sin_cos8`] documents, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
+    /// where the result is near a zero; bitwise std beyond the kernel's range and for ±∞.
+    #[test]
+    fn sin_cos8_is_within_2_ulp_of_std() {
+        let check = |x4: [Real; 4]| {
+            // Each input in two lanes of different halves, so every lane position is exercised.
+            let x = [x4[0], x4[1], x4[2], x4[3], x4[3], x4[2], x4[1], x4[0]];
+            let (s, c) = sin_cos8(x);
+            for j in 0..8 {
+                let (ws, wc) = x[j].sin_cos();
+                for (got, want) in [(s[j], ws), (c[j], wc)] {
+                    let ok = ulps(got, want) <= 2.0 || (got - want).abs() <= 1e-26;
+                    assert!(ok, "x = {:e}: {got:e} vs std {want:e}", x[j]);
+                    if x[j].abs() > WIDE_SIN_COS_MAX || x[j].is_nan() {
+                        assert!(got.to_bits() == want.to_bits() || want.is_nan() && got.is_nan());
+                    }
+                }
+            }
+        };
+        let n = if cfg!(debug_assertions) {
+            100_000
+        } else {
+            1_000_000
+        };
+        // Dense over a few turns, where joint angles live.
+        for k in 0..n {
+            let x = -4.0 * PI + 8.0 * PI * k as Real / n as Real;
+            check([x, -x, x * 1e-3, x * 1e-9]);
+        }
+        // The doubles next to every multiple of π/2 up to the kernel's limit: the hardest
+        // reductions.
+        let half_pi = PI / 2.0;
+        for k in 0..=(WIDE_SIN_COS_MAX / half_pi) as i64 {
+            let b = k as Real * half_pi;
+            check([b.next_down(), b, b.next_up(), -b.next_up()]);
+        }
+        // Random magnitudes up to far beyond the limit (those take the std fallback).
+        let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut uniform = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real
+        };
+        for _ in 0..n {
+            let x =
+                [0; 4].map(|_| (uniform() - 0.5) * (2.0 as Real).powi((uniform() * 40.0) as i32));
+            check(x);
+        }
+        let sub = Real::MIN_POSITIVE / 3.0;
+        check([0.0, -0.0, sub, -sub]);
+        check([5e-324, -5e-324, Real::MIN_POSITIVE, 1e-300]);
+        check([Real::NAN, Real::INFINITY, Real::NEG_INFINITY, 1e6]);
+        check([
+            WIDE_SIN_COS_MAX,
+            -WIDE_SIN_COS_MAX.next_up(),
+            1e300,
+            Real::MAX,
+        ]);
+    }
+
+    /// The accuracy [`atan2_8`] documents: ≤ 2 ulp of std everywhere, and std's special values.
+    #[test]
+    fn atan2_is_within_2_ulp_of_std() {
+        let check = |y: [Real; 4], x: [Real; 4]| {
+            let r = atan2_4(y, x);
+            let r2 = atan2_2([y[0], y[1]], [x[0], x[1]]);
+            let r8 = atan2_8(
+                [y[0], y[1], y[2], y[3], y[3], y[2], y[1], y[0]],
+                [x[0], x[1], x[2], x[3], x[3], x[2], x[1], x[0]],
+            );
+            for j in 0..4 {
+                // The two-, four- and eight-lane kernels are one algorithm, lane by lane.
+                assert_eq!(r8[j].to_bits(), r[j].to_bits());
+                assert_eq!(r8[7 - j].to_bits(), r[j].to_bits());
+                let want = y[j].atan2(x[j]);
+                assert!(
+                    ulps(r[j], want) <= 2.0,
+                    "atan2({:e}, {:e}) = {:e} vs std {want:e}",
+                    y[j],
+                    x[j],
+                    r[j]
+                );
+                assert!(
+                    want.is_nan() || r[j].is_sign_negative() == want.is_sign_negative(),
+                    "{:e} {:e}",
+                    y[j],
+                    x[j]
+                );
+                if j < 2 {
+                    assert_eq!(r2[j].to_bits(), r[j].to_bits());
+                }
+            }
+        };
+        let mut seed = 0x2545_F491_4F6C_DD1D_u64;
+        let mut uniform = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as Real / (1u64 << 53) as Real
+        };
+        let n = if cfg!(debug_assertions) {
+            200_000
+        } else {
+            2_000_000
+        };
+        for k in 0..n {
+            // Alternate comparable magnitudes (all four quadrants, every octant branch) with
+            // wildly different ones.
+            let spread = if k % 2 == 0 { 2 } else { 600 };
+            let mut v = || {
+                let e = (uniform() * spread as Real) as i32 - spread / 2;
+                (uniform() - 0.5) * (2.0 as Real).powi(e)
+            };
+            check([v(), v(), v(), v()], [v(), v(), v(), v()]);
+        }
+        // Dense round the unit circle.
+        for k in 0..n / 4 {
+            let t = -PI + 2.0 * PI * k as Real / (n / 4) as Real;
+            check(
+                [t.sin(), -t.sin(), 1e-3 * t.sin(), t.sin()],
+                [t.cos(), t.cos(), 1e-3 * t.cos(), -t.cos()],
+            );
+        }
+        let special = [
+            0.0,
+            -0.0,
+            5e-324,
+            -5e-324,
+            Real::MIN_POSITIVE,
+            1.0,
+            -1.0,
+            1e300,
+            -Real::MAX,
+            Real::INFINITY,
+            Real::NEG_INFINITY,
+            Real::NAN,
+        ];
+        for &y in &special {
+            for &x in &special {
+                check([y, x, y, -y], [x, y, -x, x]);
+            }
+        }
     }
 
     #[test]

@@ -139,9 +139,9 @@ pub fn reference_frame(reference: &ReferenceDirection, z: &Vec3) -> (Vec3, Vec3,
 /// Area of a triangle with sides `a, b, c` (Kahan, "Miscalculating area and angles of a
 /// needle-like triangle"); 0 for a degenerate or rounding-infeasible triangle.
 fn triangle_area(a: Real, b: Real, c: Real) -> Real {
-    let mut s = [a, b, c];
-    s.sort_by(|x, y| y.total_cmp(x));
-    let [a, b, c] = s;
+    // Descending order by min/max selection (branch-free; the sides are never NaN or −0).
+    let (hi, lo) = (a.max(b), a.min(b));
+    let (a, b, c) = (hi.max(c), lo.max(hi.min(c)), lo.min(c));
     let p = (a + (b + c)) * (c - (a - b)) * (c + (a - b)) * (a + (b - c));
     0.25 * p.max(0.0).sqrt()
 }
@@ -151,6 +151,7 @@ fn triangle_area(a: Real, b: Real, c: Real) -> Real {
 /// # Errors
 /// [`Unreachable`] when `‖W − S‖` is outside `[|d_se − d_ew|, d_se + d_ew]` (beyond
 /// [`REACH_TOL`]), or zero.
+#[inline]
 pub fn elbow_circle_at_wrist(model: &ArmModel, wrist: &Vec3) -> Result<ElbowCircle, Unreachable> {
     let shoulder = model.shoulder();
     let (d_se, d_ew) = (model.d_se(), model.d_ew());
@@ -200,6 +201,7 @@ pub fn elbow_circle_at_wrist(model: &ArmModel, wrist: &Vec3) -> Result<ElbowCirc
 ///
 /// # Errors
 /// [`Unreachable`] as [`elbow_circle_at_wrist`].
+#[inline]
 pub fn elbow_circle(model: &ArmModel, base_from_flange: &Pose) -> Result<ElbowCircle, Unreachable> {
     let z7 = base_from_flange.rotation * Vec3::z();
     let wrist = base_from_flange.translation.vector - z7 * model.d_wf();
