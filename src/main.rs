@@ -162,6 +162,10 @@ struct BenchArgs {
     /// Bearer token (or the ELBOWROOM_TOKEN environment variable).
     #[arg(long, env = "ELBOWROOM_TOKEN")]
     token: Option<String>,
+    /// Unary throughput instead: --streams concurrent callers send `Resolve` back to back
+    /// (unpaced; --rate only sets the commanded dt) for --seconds.
+    #[arg(long)]
+    unary: bool,
     /// Runtime worker threads of the load generator (default: one per core).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
     workers: Option<u16>,
@@ -394,7 +398,7 @@ fn runtime(workers: Option<u16>) -> Result<tokio::runtime::Runtime, String> {
 }
 
 fn bench_client(a: BenchArgs) -> Result<(), String> {
-    use elbowroom::service::bench::{BenchSettings, run_bench};
+    use elbowroom::service::bench::{BenchSettings, run_bench, run_unary_bench};
     if !(a.rate.is_finite() && a.rate > 0.0 && a.seconds.is_finite() && a.seconds > 0.0) {
         return Err("--rate and --seconds must be finite and > 0".into());
     }
@@ -423,6 +427,19 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
         token: a.token,
     };
     let rt = runtime(a.workers)?;
+    if a.unary {
+        let report = rt.block_on(run_unary_bench(&settings))?;
+        println!(
+            "unary Resolve: {} callers on {} connections x {} s against {}",
+            settings.streams, settings.connections, settings.seconds, settings.endpoint
+        );
+        println!("{}", report.summary());
+        return if report.errors.is_empty() {
+            Ok(())
+        } else {
+            Err("some calls failed".into())
+        };
+    }
     let report = rt.block_on(run_bench(&settings))?;
     println!(
         "{} streams on {} connections x {} Hz x {} s against {}",

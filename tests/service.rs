@@ -1181,6 +1181,37 @@ async fn bench_client_gets_every_reply_in_order() {
     srv.stop().await;
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unary_bench_chains_resolve_calls() {
+    use elbowroom::service::bench::{BenchSettings, run_unary_bench};
+    let srv = TestServer::start(Limits::default()).await;
+    let report = run_unary_bench(&BenchSettings {
+        endpoint: format!("http://{}", srv.addr),
+        robot: "paper".into(),
+        seed: Q.to_vec(),
+        streams: 2,
+        connections: 1,
+        tls_ca_pem: None,
+        tls_domain: None,
+        rate: 100.0,
+        seconds: 0.2,
+        radius: 0.02,
+        period: 2.0,
+        token: None,
+    })
+    .await
+    .unwrap();
+    assert!(report.errors.is_empty(), "{}", report.summary());
+    assert!(
+        report.sent >= 2 && report.received == report.sent,
+        "{}",
+        report.summary()
+    );
+    assert_eq!(report.outcomes.get("OUTCOME_OK"), Some(&report.received));
+    assert_eq!(report.rtts.len() as u64, report.received);
+    srv.stop().await;
+}
+
 /// 16 streams on one connection sending at 1 kHz, ahead of a debug-build server: every command
 /// answered, in order. (The h2 GOAWAY "too_many_data_frames" this guards against, see
 /// `CONNECTION_WINDOW` in `src/service/mod.rs`, showed up only with the release bench-client at

@@ -1,4 +1,5 @@
-//! A load generator for the Teleoperate stream (`elbowroom bench-client`).
+//! A load generator for the Teleoperate stream (`elbowroom bench-client`), and for unary
+//! `Resolve` calls (`--unary`).
 //!
 //! N concurrent sessions each send pose commands at a fixed rate: the flange traces a circle of
 //! radius `radius` (metres) in the base y–z plane around the pose of a seed configuration, one
@@ -115,11 +116,8 @@ fn authed<T>(msg: T, token: &Option<String>) -> tonic::Request<T> {
     r
 }
 
-/// Runs the benchmark.
-///
-/// # Errors
-/// A connection error, or a refused session start (the status's message).
-pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
+/// The connections of a run, and the flange pose of the seed (the circle's start).
+async fn connect(s: &BenchSettings) -> Result<(Vec<Channel>, pb::Pose), String> {
     if !(1..=s.streams.max(1)).contains(&s.connections) {
         return Err(format!(
             "connections = {} must be in 1..={}",
@@ -144,8 +142,7 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
                 .map_err(|e| format!("connect {}: {e}", s.endpoint))?,
         );
     }
-    let ch = channels[0].clone();
-    let fk = pb::kinematics_client::KinematicsClient::new(ch.clone())
+    let fk = pb::kinematics_client::KinematicsClient::new(channels[0].clone())
         .forward_kinematics(authed(
             pb::ForwardKinematicsRequest {
                 robot: s.robot.clone(),
@@ -161,6 +158,15 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
         .first()
         .and_then(|r| r.base_from_flange)
         .ok_or("forward kinematics gave no pose")?;
+    Ok((channels, p0))
+}
+
+/// Runs the benchmark.
+///
+/// # Errors
+/// A connection error, or a refused session start (the status's message).
+pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
+    let (channels, p0) = connect(s).await?;
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..s.streams {
@@ -278,4 +284,89 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
     r.sent = sender.await.map_err(|e| e.to_string())?;
     r.missing = sent_at.lock().unwrap_or_else(|e| e.into_inner()).len() as u64;
     Ok(r)
+}
+
+/// Unary throughput: `s.streams` concurrent callers (spread over `s.connections` connections)
+/// each call `Resolve` back to back for `s.seconds`, chaining the returned state, on the same
+/// circle as the stream benchmark (one point per call, `1 / s.rate` seconds apart). `rate` only
+/// sets the commanded `dt` and the step along the circle; calls are not paced. In the report,
+/// `sent` counts calls, `received` answers, `errors` failed calls' statuses (first 10).
+///
+/// # Errors
+/// A connection error, or a failed first forward-kinematics call.
+pub async fn run_unary_bench(s: &BenchSettings) -> Result<BenchReport, String> {
+    let (channels, p0) = connect(s).await?;
+    let t0 = Instant::now();
+    let deadline = t0 + Duration::from_secs_f64(s.seconds);
+    let mut tasks = Vec::new();
+    for i in 0..s.streams {
+        let ch = channels[i % channels.len()].clone();
+        let s = s.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut client = pb::redundancy_client::RedundancyClient::new(ch);
+            let mut r = BenchReport::default();
+            let mut state = None;
+            let dt = 1.0 / s.rate;
+            let t = p0.translation.unwrap_or_default();
+            let mut k = 0u64;
+            while Instant::now() < deadline {
+                let phase = 2.0 * std::f64::consts::PI * (k as f64 * dt) / s.period;
+                let mut p = p0;
+                p.translation = Some(pb::Vec3 {
+                    x: t.x,
+                    y: t.y + s.radius * phase.sin(),
+                    z: t.z + s.radius * (1.0 - phase.cos()),
+                });
+                k += 1;
+                let req = pb::ResolveRequest {
+                    robot: s.robot.clone(),
+                    base_from_flange: Some(p),
+                    dt,
+                    preferred_alpha: None,
+                    state: state.clone(),
+                    world: String::new(),
+                    options: None,
+                };
+                r.sent += 1;
+                let started = Instant::now();
+                match client.resolve(authed(req, &s.token)).await {
+                    Ok(res) => {
+                        r.rtts.push(started.elapsed().as_secs_f64());
+                        r.received += 1;
+                        let res = res.into_inner();
+                        let name = res
+                            .solution
+                            .and_then(|x| pb::Outcome::try_from(x.outcome).ok())
+                            .map(|o| o.as_str_name().to_owned())
+                            .unwrap_or_else(|| "?".into());
+                        *r.outcomes.entry(name).or_default() += 1;
+                        if res.state.is_some() {
+                            state = res.state;
+                        }
+                    }
+                    Err(e) => {
+                        if r.errors.len() < 10 {
+                            r.errors.push(format!("{:?}: {}", e.code(), e.message()));
+                        }
+                    }
+                }
+            }
+            r
+        }));
+    }
+    let mut report = BenchReport::default();
+    for t in tasks {
+        let r = t.await.map_err(|e| e.to_string())?;
+        report.sent += r.sent;
+        report.received += r.received;
+        report.rtts.extend(r.rtts);
+        report.errors.extend(r.errors);
+        for (k, v) in r.outcomes {
+            *report.outcomes.entry(k).or_default() += v;
+        }
+    }
+    report.missing = report.sent - report.received;
+    report.elapsed = t0.elapsed().as_secs_f64();
+    report.rtts.sort_by(f64::total_cmp);
+    Ok(report)
 }
