@@ -106,12 +106,13 @@ pub fn reference_frame(reference: &ReferenceDirection, z: &Vec3) -> (Vec3, Vec3,
         ReferenceDirection::Conventional => {
             // z_0 × z for z_0 = (0, 0, 1).
             let n = Vec3::new(-z.y, z.x, 0.0);
-            (n, n.norm() < SINGULAR_TOL, Vec3::x())
+            (n, n.norm_squared() < SINGULAR_TOL * SINGULAR_TOL, Vec3::x())
         }
         ReferenceDirection::Stereographic { e_t, e_r } => {
             // (k_r × z) with k_r = (z − e_t) × e_r, expanded: e_r(1 − e_t·z) − (z − e_t)(e_r·z).
             let h = e_r * (1.0 - e_t.dot(z)) - (z - e_t) * e_r.dot(z);
-            (h, (z - e_t).norm() < SINGULAR_TOL, *e_r)
+            let singular = (z - e_t).norm_squared() < SINGULAR_TOL * SINGULAR_TOL;
+            (h, singular, *e_r)
         }
     };
     // Gram–Schmidt keeps the frame orthonormal to rounding even where `raw` is tiny.
@@ -131,7 +132,7 @@ pub fn reference_frame(reference: &ReferenceDirection, z: &Vec3) -> (Vec3, Vec3,
             nx = x.norm();
         }
     }
-    let x = x / nx;
+    let x = x * (1.0 / nx);
     let y = z.cross(&x);
     (x, y, singular)
 }
@@ -173,13 +174,15 @@ pub fn elbow_circle_at_wrist(model: &ArmModel, wrist: &Vec3) -> Result<ElbowCirc
     if length < 1e-12 {
         return Err(Unreachable::WristAtShoulder);
     }
-    let z = sw / length;
+    // One division for the three uses of 1/L (the divider is the IK's bottleneck).
+    let inv_length = 1.0 / length;
+    let z = sw * inv_length;
     // Centre offset d_se cos β from the law of cosines; the radius from Kahan's stable Heron
     // formula (R = 2·area/L), which keeps full precision when the arm is nearly stretched or
     // folded, where √(1 − cos²β) would lose half the digits.
     let offset =
-        ((length * length + d_se * d_se - d_ew * d_ew) / (2.0 * length)).clamp(-d_se, d_se);
-    let radius = 2.0 * triangle_area(length, d_se, d_ew) / length;
+        ((length * length + d_se * d_se - d_ew * d_ew) * (0.5 * inv_length)).clamp(-d_se, d_se);
+    let radius = 2.0 * triangle_area(length, d_se, d_ew) * inv_length;
     let cos_elbow =
         ((length * length - d_se * d_se - d_ew * d_ew) / (2.0 * d_se * d_ew)).clamp(-1.0, 1.0);
     let (x, y, reference_singular) = reference_frame(model.reference(), &z);

@@ -141,14 +141,17 @@ fn zyz_args(m: &Mat3) -> ZyzArgs {
     let sb = (m13 * m13 + m23 * m23).sqrt();
     // (cos a, sin a) straight from the third column; no trig needed. At sb = 0 the first
     // pivot is 0 by convention (atan2(0, 1)).
+    // Reciprocals, then products: two divisions instead of four (the divider is the IK's
+    // bottleneck).
     let (ya, xa, ca, sa) = if sb == 0.0 {
         (0.0, 1.0, 1.0, 0.0)
     } else {
-        (m23, m13, m13 / sb, m23 / sb)
+        let inv = 1.0 / sb;
+        (m23, m13, m13 * inv, m23 * inv)
     };
     // Use the normalised (sin b, cos b) pair so the residual is an exact z rotation.
-    let nb = (sb * sb + m33 * m33).sqrt();
-    let (sbn, cbn) = (sb / nb, m33 / nb);
+    let inv_nb = 1.0 / (sb * sb + m33 * m33).sqrt();
+    let (sbn, cbn) = (sb * inv_nb, m33 * inv_nb);
     let n11 = cbn * (ca * m[(0, 0)] + sa * m[(1, 0)]) - sbn * m[(2, 0)];
     let n21 = -sa * m[(0, 0)] + ca * m[(1, 0)];
     ZyzArgs {
