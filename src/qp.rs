@@ -538,6 +538,19 @@ impl ElbowProblem<'_> {
         )
     }
 
+    /// The box on δ: the arc, the rate limit and the trust region intersected, `(lo, hi)`
+    /// (empty when `lo > hi`).
+    fn delta_box(&self) -> (Real, Real) {
+        (
+            self.delta_lo
+                .max(-self.rate)
+                .max(self.delta_0 - self.trust_radius),
+            self.delta_hi
+                .min(self.rate)
+                .min(self.delta_0 + self.trust_radius),
+        )
+    }
+
     /// The true objective at (δ, m, c), including the ε term and the constant w_p δ_pref².
     pub fn objective(
         &self,
@@ -618,6 +631,21 @@ pub struct QpSolution {
     /// `true` when the optimum was found in closed form and proved optimal by the KKT conditions
     /// (see [`QpSettings::certify_first`]), with no interior-point solve.
     pub certified: bool,
+}
+
+impl QpSolution {
+    /// A solve that ended without a solution: NaN fields, `status` saying why.
+    fn none(status: QpStatus, iterations: u32, certified: bool) -> Self {
+        QpSolution {
+            delta: Real::NAN,
+            margin: Real::NAN,
+            clearance: Real::NAN,
+            objective: Real::NAN,
+            iterations,
+            status,
+            certified,
+        }
+    }
 }
 
 /// Row and column layout of the elbow QP. A workspace with no margin rows (`km = 0`) has no m
@@ -714,8 +742,7 @@ impl ElbowLayout {
         b: &mut [Real],
         q: &mut [Real],
     ) {
-        let hi = p.delta_hi.min(p.rate).min(p.delta_0 + p.trust_radius);
-        let lo = p.delta_lo.max(-p.rate).max(p.delta_0 - p.trust_radius);
+        let (lo, hi) = p.delta_box();
         a[0] = 1.0;
         b[0] = hi;
         a[1] = -1.0;
@@ -922,18 +949,9 @@ pub fn solve_elbow_qp(
 /// 1 kHz step.
 fn unconstrained_elbow(settings: &QpSettings, p: &ElbowProblem<'_>) -> QpSolution {
     let s = settings;
-    let hi = p.delta_hi.min(p.rate).min(p.delta_0 + p.trust_radius);
-    let lo = p.delta_lo.max(-p.rate).max(p.delta_0 - p.trust_radius);
+    let (lo, hi) = p.delta_box();
     if lo > hi {
-        return QpSolution {
-            delta: Real::NAN,
-            margin: Real::NAN,
-            clearance: Real::NAN,
-            objective: Real::NAN,
-            iterations: 0,
-            status: QpStatus::PrimalInfeasible,
-            certified: false,
-        };
+        return QpSolution::none(QpStatus::PrimalInfeasible, 0, false);
     }
     let eps = s.regularisation;
     let delta = (s.w_pref * p.delta_pref / (s.w_smooth + s.w_pref + eps)).clamp(lo, hi);
@@ -1013,20 +1031,11 @@ fn certified_elbow(
 ) -> Option<QpSolution> {
     let s = settings;
     let eps = s.regularisation;
-    let hi = p.delta_hi.min(p.rate).min(p.delta_0 + p.trust_radius);
-    let lo = p.delta_lo.max(-p.rate).max(p.delta_0 - p.trust_radius);
+    let (lo, hi) = p.delta_box();
     // The interval the d_min rows leave. Two rows (or a row and the box) that contradict each
     // other by more than the tolerance prove the QP infeasible (a Farkas certificate on one
     // variable); closer calls go to Clarabel.
-    let infeasible = || QpSolution {
-        delta: Real::NAN,
-        margin: Real::NAN,
-        clearance: Real::NAN,
-        objective: Real::NAN,
-        iterations: 0,
-        status: QpStatus::PrimalInfeasible,
-        certified: true,
-    };
+    let infeasible = || QpSolution::none(QpStatus::PrimalInfeasible, 0, true);
     let (mut l, mut h) = (lo, hi);
     for r in p.clearances {
         let room = r.value - p.d_min;
@@ -1224,19 +1233,10 @@ fn elbow_solution(
     let status = QpStatus::from(sol.status);
     let iterations = sol.iterations;
     if !status.has_solution() {
-        return QpSolution {
-            delta: Real::NAN,
-            margin: Real::NAN,
-            clearance: Real::NAN,
-            objective: Real::NAN,
-            iterations,
-            status,
-            certified: false,
-        };
+        return QpSolution::none(status, iterations, false);
     }
     let p = problem;
-    let hi = p.delta_hi.min(p.rate).min(p.delta_0 + p.trust_radius);
-    let lo = p.delta_lo.max(-p.rate).max(p.delta_0 - p.trust_radius);
+    let (lo, hi) = p.delta_box();
     // The interior-point answer may sit ~1e-9 outside the hard interval; the interval is the
     // safe arc, so report a point inside it.
     let delta = sol.x[0].clamp(lo.min(hi), hi);
