@@ -106,6 +106,45 @@ impl BenchReport {
     }
 }
 
+impl BenchReport {
+    /// Adds one stream's or caller's counts to the run's.
+    fn absorb(&mut self, r: BenchReport) {
+        self.sent += r.sent;
+        self.received += r.received;
+        self.missing += r.missing;
+        self.out_of_order += r.out_of_order;
+        self.rtts.extend(r.rtts);
+        self.errors.extend(r.errors);
+        for (k, v) in r.outcomes {
+            *self.outcomes.entry(k).or_default() += v;
+        }
+    }
+
+    /// Counts a reply's outcome by name (`"?"` without one).
+    fn count_outcome(&mut self, solution: Option<pb::Solution>) {
+        let name = solution
+            .and_then(|x| pb::Outcome::try_from(x.outcome).ok())
+            .map(|o| o.as_str_name().to_owned())
+            .unwrap_or_else(|| "?".into());
+        *self.outcomes.entry(name).or_default() += 1;
+    }
+}
+
+/// The `k`-th commanded pose, `k / rate` seconds in: `p0` moved along the circle of
+/// `s.radius` in the base y–z plane, one revolution every `s.period` seconds.
+fn circle_pose(s: &BenchSettings, p0: &pb::Pose, k: u64) -> pb::Pose {
+    let phase = 2.0 * std::f64::consts::PI * (k as f64 / s.rate) / s.period;
+    let t = p0.translation.unwrap_or_default();
+    pb::Pose {
+        translation: Some(pb::Vec3 {
+            x: t.x,
+            y: t.y + s.radius * phase.sin(),
+            z: t.z + s.radius * (1.0 - phase.cos()),
+        }),
+        ..*p0
+    }
+}
+
 fn authed<T>(msg: T, token: &Option<String>) -> tonic::Request<T> {
     let mut r = tonic::Request::new(msg);
     if let Some(t) = token
@@ -175,16 +214,7 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     }
     let mut report = BenchReport::default();
     for t in tasks {
-        let r = t.await.map_err(|e| e.to_string())??;
-        report.sent += r.sent;
-        report.received += r.received;
-        report.missing += r.missing;
-        report.out_of_order += r.out_of_order;
-        report.rtts.extend(r.rtts);
-        report.errors.extend(r.errors);
-        for (k, v) in r.outcomes {
-            *report.outcomes.entry(k).or_default() += v;
-        }
+        report.absorb(t.await.map_err(|e| e.to_string())??);
     }
     report.elapsed = t0.elapsed().as_secs_f64();
     report.rtts.sort_by(f64::total_cmp);
@@ -217,16 +247,9 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
             let n = (s.seconds * s.rate).round() as u64;
             let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            let t0 = p0.translation.unwrap_or_default();
             for seq in 0..n {
                 tick.tick().await;
-                let phase = 2.0 * std::f64::consts::PI * (seq as f64 * dt) / s.period;
-                let mut p = p0;
-                p.translation = Some(pb::Vec3 {
-                    x: t0.x,
-                    y: t0.y + s.radius * phase.sin(),
-                    z: t0.z + s.radius * (1.0 - phase.cos()),
-                });
+                let p = circle_pose(&s, &p0, seq);
                 let cmd = pb::TeleopRequest {
                     msg: Some(pb::teleop_request::Msg::Command(pb::TeleopCommand {
                         seq,
@@ -274,12 +297,7 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
         {
             r.rtts.push((now - t).as_secs_f64());
         }
-        let name = sol
-            .solution
-            .and_then(|x| pb::Outcome::try_from(x.outcome).ok())
-            .map(|o| o.as_str_name().to_owned())
-            .unwrap_or_else(|| "?".into());
-        *r.outcomes.entry(name).or_default() += 1;
+        r.count_outcome(sol.solution);
     }
     r.sent = sender.await.map_err(|e| e.to_string())?;
     r.missing = sent_at.lock().unwrap_or_else(|e| e.into_inner()).len() as u64;
@@ -307,16 +325,9 @@ pub async fn run_unary_bench(s: &BenchSettings) -> Result<BenchReport, String> {
             let mut r = BenchReport::default();
             let mut state = None;
             let dt = 1.0 / s.rate;
-            let t = p0.translation.unwrap_or_default();
             let mut k = 0u64;
             while Instant::now() < deadline {
-                let phase = 2.0 * std::f64::consts::PI * (k as f64 * dt) / s.period;
-                let mut p = p0;
-                p.translation = Some(pb::Vec3 {
-                    x: t.x,
-                    y: t.y + s.radius * phase.sin(),
-                    z: t.z + s.radius * (1.0 - phase.cos()),
-                });
+                let p = circle_pose(&s, &p0, k);
                 k += 1;
                 let req = pb::ResolveRequest {
                     robot: s.robot.clone(),
@@ -334,12 +345,7 @@ pub async fn run_unary_bench(s: &BenchSettings) -> Result<BenchReport, String> {
                         r.rtts.push(started.elapsed().as_secs_f64());
                         r.received += 1;
                         let res = res.into_inner();
-                        let name = res
-                            .solution
-                            .and_then(|x| pb::Outcome::try_from(x.outcome).ok())
-                            .map(|o| o.as_str_name().to_owned())
-                            .unwrap_or_else(|| "?".into());
-                        *r.outcomes.entry(name).or_default() += 1;
+                        r.count_outcome(res.solution);
                         if res.state.is_some() {
                             state = res.state;
                         }
@@ -356,14 +362,7 @@ pub async fn run_unary_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     }
     let mut report = BenchReport::default();
     for t in tasks {
-        let r = t.await.map_err(|e| e.to_string())?;
-        report.sent += r.sent;
-        report.received += r.received;
-        report.rtts.extend(r.rtts);
-        report.errors.extend(r.errors);
-        for (k, v) in r.outcomes {
-            *report.outcomes.entry(k).or_default() += v;
-        }
+        report.absorb(t.await.map_err(|e| e.to_string())?);
     }
     report.missing = report.sent - report.received;
     report.elapsed = t0.elapsed().as_secs_f64();

@@ -23,17 +23,26 @@ pub fn finite(field: &str, x: Real) -> Result<Real, Error> {
     if x.is_finite() {
         Ok(x)
     } else {
-        Err(Error::invalid(field, format!("must be finite, got {x}")))
+        Err(not_finite(field, x))
     }
+}
+
+/// The refusal of a non-finite `x` in `field`.
+fn not_finite(field: impl std::fmt::Display, x: Real) -> Error {
+    Error::invalid(field.to_string(), format!("must be finite, got {x}"))
 }
 
 /// A finite vector; `None` (an unset message field) is refused.
 pub fn vec3(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
-    let v = v.ok_or_else(|| Error::invalid(field, "is required"))?;
-    // Sub-field names are formatted only on the error path: this runs for every command.
+    vec3_named(|| field.to_owned(), v)
+}
+
+/// [`vec3`] with the field's name made only on the error path: this runs for every command.
+fn vec3_named(field: impl Fn() -> String, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
+    let v = v.ok_or_else(|| Error::invalid(field(), "is required"))?;
     for (c, x) in [("x", v.x), ("y", v.y), ("z", v.z)] {
         if !x.is_finite() {
-            return Err(finite(&format!("{field}.{c}"), x).expect_err("not finite"));
+            return Err(not_finite(format_args!("{}.{c}", field()), x));
         }
     }
     Ok(Vec3::new(v.x, v.y, v.z))
@@ -43,14 +52,7 @@ pub fn vec3(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
 pub fn pose(field: &str, p: Option<&pb::Pose>) -> Result<Pose, Error> {
     let p = p.ok_or_else(|| Error::invalid(field, "is required"))?;
     // Field names are formatted only on the error paths: this runs for every command.
-    let t = match p.translation.as_ref() {
-        Some(v) if v.x.is_finite() && v.y.is_finite() && v.z.is_finite() => {
-            Vec3::new(v.x, v.y, v.z)
-        }
-        other => {
-            return Err(vec3(&format!("{field}.translation"), other).expect_err("not finite"));
-        }
-    };
+    let t = vec3_named(|| format!("{field}.translation"), p.translation.as_ref())?;
     let rf = || format!("{field}.rotation");
     let r = p
         .rotation
@@ -58,7 +60,7 @@ pub fn pose(field: &str, p: Option<&pb::Pose>) -> Result<Pose, Error> {
         .ok_or_else(|| Error::invalid(rf(), "is required"))?;
     for (c, x) in [("x", r.x), ("y", r.y), ("z", r.z), ("w", r.w)] {
         if !x.is_finite() {
-            return Err(finite(&format!("{}.{c}", rf()), x).expect_err("not finite"));
+            return Err(not_finite(format_args!("{}.{c}", rf()), x));
         }
     }
     let q = Quaternion::new(r.w, r.x, r.y, r.z);
@@ -89,7 +91,7 @@ pub fn joints(field: &str, model: &ArmModel, q: &[Real]) -> Result<JointVector, 
     }
     for (i, x) in q.iter().enumerate() {
         if !x.is_finite() {
-            return Err(finite(&format!("{field}[{i}]"), *x).expect_err("not finite"));
+            return Err(not_finite(format_args!("{field}[{i}]"), *x));
         }
     }
     Ok(model.joint_map().to_dh(&JointVector::from_column_slice(q)))

@@ -209,29 +209,12 @@ async fn run_session(
                 })
             }
             Some(pb::teleop_request::Msg::Start(_)) => {
-                // Answered like a bad command so the client can match it, but no seq exists.
                 invalid += 1;
-                pb::teleop_response::Msg::Solution(pb::TeleopSolution {
-                    seq: 0,
-                    solution: Some(pb::Solution {
-                        outcome: pb::Outcome::InvalidCommand as i32,
-                        ..Default::default()
-                    }),
-                    error: "start: the session has already started".into(),
-                    base_from_flange: None,
-                })
+                invalid_without_seq("start: the session has already started")
             }
             None => {
                 invalid += 1;
-                pb::teleop_response::Msg::Solution(pb::TeleopSolution {
-                    seq: 0,
-                    solution: Some(pb::Solution {
-                        outcome: pb::Outcome::InvalidCommand as i32,
-                        ..Default::default()
-                    }),
-                    error: "msg: is required".into(),
-                    base_from_flange: None,
-                })
+                invalid_without_seq("msg: is required")
             }
         };
         if tx
@@ -252,6 +235,20 @@ async fn run_session(
         reason = end_reason,
         "session end"
     );
+}
+
+/// The answer to a message that is not a command: like a bad command's, so the client can match
+/// it, but with no seq to echo.
+fn invalid_without_seq(error: &str) -> pb::teleop_response::Msg {
+    pb::teleop_response::Msg::Solution(pb::TeleopSolution {
+        seq: 0,
+        solution: Some(pb::Solution {
+            outcome: pb::Outcome::InvalidCommand as i32,
+            ..Default::default()
+        }),
+        error: error.into(),
+        base_from_flange: None,
+    })
 }
 
 /// Whether a receive error is tonic refusing a message above the decoding limit.
