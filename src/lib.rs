@@ -8,4 +8,6 @@ pub mod qp;
 pub mod redundancy;
 pub mod robot;
 pub mod service;
+#[cfg(test)]
+mod testing;
 pub mod world;

@@ -439,6 +439,7 @@ mod tests {
     use crate::kinematics::forward_kinematics;
     use crate::math::{JointVector, angle_diff};
     use crate::robot::{ArmSpec, JointMap, PRESET_NAMES, preset};
+    use crate::testing::Rng;
 
     /// Closed-form boundary vs the bisected sign change of the sampled classification, radians.
     const BOUNDARY_TOL: Real = 1e-9;
@@ -447,21 +448,6 @@ mod tests {
     /// Probe offset (radians) on either side of a returned boundary.
     const PROBE: Real = 1e-8;
     const SAMPLES: usize = 20_000;
-
-    /// SplitMix64: deterministic test inputs without a dependency on `rand`'s API.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> Real {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            (z ^ (z >> 31)) as Real / u64::MAX as Real
-        }
-        fn range(&mut self, lo: Real, hi: Real) -> Real {
-            lo + (hi - lo) * self.next()
-        }
-    }
 
     /// iiwa14 with a non-identity joint map and narrower, asymmetric limits; the DH arcs of
     /// joints 1 and 5 cross ±π.

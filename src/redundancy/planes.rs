@@ -334,6 +334,7 @@ mod tests {
     use crate::kinematics::{IkTarget, elbow_circle};
     use crate::math::{JointVector, PI};
     use crate::robot::{PRESET_NAMES, preset};
+    use crate::testing::Rng;
 
     /// |constraint| at a returned boundary angle, metres.
     const BOUNDARY_TOL: Real = 1e-9;
@@ -342,33 +343,6 @@ mod tests {
     /// A safe sample may lie outside the returned set only this close to it, radians.
     const MISSED_TOL: Real = 1e-9;
     const SAMPLES: usize = 100_000;
-
-    /// SplitMix64: deterministic test inputs without a dependency on `rand`'s API.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> Real {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            (z ^ (z >> 31)) as Real / u64::MAX as Real
-        }
-        fn range(&mut self, lo: Real, hi: Real) -> Real {
-            lo + (hi - lo) * self.next()
-        }
-        fn unit(&mut self) -> Vec3 {
-            loop {
-                let v = Vec3::new(
-                    self.range(-1.0, 1.0),
-                    self.range(-1.0, 1.0),
-                    self.range(-1.0, 1.0),
-                );
-                if v.norm() > 0.1 && v.norm() < 1.0 {
-                    return v.normalize();
-                }
-            }
-        }
-    }
 
     /// Checks a returned set against dense samples of `clearance(α)` (metres, ≥ 0 is safe).
     /// Returns how many samples were inside the set, so callers can make sure a case is

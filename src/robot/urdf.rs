@@ -931,6 +931,7 @@ mod tests {
     use crate::kinematics::{elbow_angle, forward_kinematics, solve_ik};
     use crate::math::{angle_diff, rot_x, rot_y, rot_z};
     use crate::robot::preset;
+    use crate::testing::Rng;
     use nalgebra::Matrix4;
 
     fn data(name: &str) -> PathBuf {
@@ -943,20 +944,9 @@ mod tests {
         arm_from_urdf(UrdfSource::File(&data(name)), options)
     }
 
-    /// splitmix64: seeded joint values without a dependency on rand's API.
-    struct Rng(u64);
-    impl Rng {
-        fn unit(&mut self) -> Real {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
-            (z >> 11) as Real / (1u64 << 53) as Real
-        }
-        fn q(&mut self, lo: &[Real; 7], hi: &[Real; 7]) -> JointVector {
-            JointVector::from_fn(|k, _| lo[k] + (hi[k] - lo[k]) * self.unit())
-        }
+    /// Seeded joint values in `[lo, hi]`.
+    fn random_q(rng: &mut Rng, lo: &[Real; 7], hi: &[Real; 7]) -> JointVector {
+        JointVector::from_fn(|k, _| rng.range(lo[k], hi[k]))
     }
 
     /// The URDF's forward kinematics computed independently of the code above: 4×4 matrices,
@@ -1019,7 +1009,7 @@ mod tests {
         let mut rng = Rng(1);
         let path = urdf_rs::read_file(data("paper_arm.urdf")).unwrap();
         for _ in 0..200 {
-            let q = rng.q(&[-PI; 7], &[PI; 7]);
+            let q = random_q(&mut rng, &[-PI; 7], &[PI; 7]);
             let want = forward_kinematics(&paper, &q).to_homogeneous();
             let got = model_fk(&arm, &q);
             assert!((got - want).abs().max() < 1e-12, "{q:?}");
@@ -1055,7 +1045,7 @@ mod tests {
         // most a direction per joint: find it on one q, then check it on many.
         let path = urdf_rs::read_file(data("iiwa14.urdf")).unwrap();
         let mut rng = Rng(2);
-        let probe = rng.q(&[-PI; 7], &[PI; 7]);
+        let probe = random_q(&mut rng, &[-PI; 7], &[PI; 7]);
         let urdf_at = |q: &JointVector| urdf_fk(&path, "world", "iiwa_link_ee", q);
         let pattern = (0..128u32)
             .map(|bits| JointVector::from_fn(|k, _| if bits >> k & 1 == 1 { -1.0 } else { 1.0 }))
@@ -1065,7 +1055,7 @@ mod tests {
             })
             .expect("the iiwa URDF is the preset up to joint directions");
         for _ in 0..200 {
-            let q = rng.q(m.lower(), m.upper());
+            let q = random_q(&mut rng, m.lower(), m.upper());
             let want = forward_kinematics(&iiwa, &q.component_mul(&pattern)).to_homogeneous();
             assert!((model_fk(&arm, &q) - want).abs().max() < 1e-12, "{q:?}");
             assert!((urdf_at(&q) - want).abs().max() < 1e-12, "{q:?}");
@@ -1088,7 +1078,7 @@ mod tests {
         let w = *m.world_from_base();
         let tool_inv = m.flange_from_tool().inverse();
         for _ in 0..200 {
-            let q = rng.q(m.lower(), m.upper());
+            let q = random_q(&mut rng, m.lower(), m.upper());
             let target = urdf_fk(&path, "base_link", "tool", &q);
             assert!((model_fk(&arm, &q) - target).abs().max() < 1e-12);
             let target_pose = crate::math::pose_from_matrix(&target).unwrap();
