@@ -1095,15 +1095,15 @@ fn certified_elbow(
         }
         if previous == Some(there) {
             // F' changes sign between the two pieces: the optimum is where they meet.
-            let k = (0..2)
-                .filter(|&k| piece[k] != there[k])
-                .collect::<SmallVec<[usize; 2]>>();
-            if k.len() != 1 {
-                return None;
-            }
-            let e = &epis[k[0]];
-            let (u1, g1) = e.form(piece[k[0]], p.delta_0, eps);
-            let (u2, g2) = e.form(there[k[0]], p.delta_0, eps);
+            // Only one epigraph may change holder there; both at once goes to Clarabel.
+            let k = match (piece[0] != there[0], piece[1] != there[1]) {
+                (true, false) => 0,
+                (false, true) => 1,
+                _ => return None,
+            };
+            let e = &epis[k];
+            let (u1, g1) = e.form(piece[k], p.delta_0, eps);
+            let (u2, g2) = e.form(there[k], p.delta_0, eps);
             if g1 == g2 {
                 return None;
             }
