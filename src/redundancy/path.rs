@@ -12,7 +12,7 @@ use crate::redundancy::resolver::{
 };
 use crate::redundancy::{ArcSet, PlaneArcs, plane_safe_arcs};
 use crate::robot::ArmModel;
-use crate::world::{Link, LinkCapsules, World, clearance_into, plane_in_base};
+use crate::world::{Link, LinkCapsules, World, links_clearance_into, plane_in_base};
 
 /// Settings of the path planner (on top of [`ResolverSettings`] for safety and rates).
 #[derive(Debug, Clone, PartialEq)]
@@ -143,8 +143,9 @@ pub fn plan_path(
                 let links =
                     LinkCapsules::from_points(model, &c.shoulder, &c.point(0.0), &c.wrist, &tool);
                 buf.clear();
-                clearance_into(world.scene(), &links, d_min, &mut buf);
-                hand_unsafe = buf.iter().any(|p| p.link == Link::Hand && p.value < d_min);
+                let hand =
+                    links_clearance_into(world.scene(), &links, &[Link::Hand], d_min, &mut buf);
+                hand_unsafe = hand.min.is_some_and(|p| p.value < d_min);
             }
             Prepared {
                 target: Some(target),

@@ -19,7 +19,7 @@ use crate::redundancy::{ArcSet, Plane, PlaneArcs, Violation, plane_safe_arcs};
 use crate::robot::ArmModel;
 use crate::world::{
     Link, LinkCapsules, PairClearance, PairSlope, World, clearance_and_slope_into, clearance_into,
-    plane_in_base,
+    links_clearance_into, plane_in_base,
 };
 
 /// How far inside a safe arc's ends the solution is kept (radians), so that a QP answer on the
@@ -725,17 +725,14 @@ impl<'m> Resolver<'m> {
             let links =
                 LinkCapsules::from_points(model, &circle.shoulder, &e0, &circle.wrist, &tool);
             self.exact_pairs.clear();
-            clearance_into(
+            let hand = links_clearance_into(
                 world.scene(),
                 &links,
+                &[Link::Hand],
                 self.settings.safety_distance,
                 &mut self.exact_pairs,
             );
-            if let Some(p) = self
-                .exact_pairs
-                .iter()
-                .filter(|p| p.link == Link::Hand)
-                .min_by(|a, b| a.value.total_cmp(&b.value))
+            if let Some(p) = hand.min
                 && p.value < self.settings.safety_distance
             {
                 diag.min_clearance = Some(MinClearance {

@@ -241,10 +241,22 @@ pub fn clearance_into<E: Extend<PairClearance>>(
     influence: Real,
     out: &mut E,
 ) -> ClearanceSummary {
+    links_clearance_into(scene, links, &Link::ALL, influence, out)
+}
+
+/// [`clearance_into`] for the links in `which` only (e.g. the hand, which does not move with
+/// the elbow angle and is checked once per pose).
+pub fn links_clearance_into<E: Extend<PairClearance>>(
+    scene: &Scene,
+    links: &LinkCapsules,
+    which: &[Link],
+    influence: Real,
+    out: &mut E,
+) -> ClearanceSummary {
     let influence = sanitise_influence(influence);
     let mut min: Option<PairClearance> = None;
     let mut beyond_influence = 0;
-    for link in Link::ALL {
+    for &link in which {
         let capsule = links.get(link);
         let link_box = capsule.aabb();
         for (obstacle, entry) in scene.entries().iter().enumerate() {
@@ -1145,6 +1157,41 @@ mod tests {
                 .beyond_influence,
             0
         );
+    }
+
+    #[test]
+    fn one_link_gets_exactly_its_own_pairs() {
+        let mut rng = Lcg(9);
+        let scene = random_scene(&mut rng, 64);
+        let capsule = |rng: &mut Lcg| LinkCapsule {
+            a: rng.vec(0.5),
+            b: rng.vec(0.5),
+            radius: 0.05,
+        };
+        let links = LinkCapsules {
+            links: [capsule(&mut rng), capsule(&mut rng), capsule(&mut rng)],
+        };
+        let all = clearance(&scene, &links, 0.3);
+        let mut hand = Vec::new();
+        let summary = links_clearance_into(&scene, &links, &[Link::Hand], 0.3, &mut hand);
+        let want: Vec<_> = all
+            .pairs
+            .iter()
+            .filter(|p| p.link == Link::Hand)
+            .copied()
+            .collect();
+        assert!(
+            !want.is_empty() && want.len() < all.pairs.len(),
+            "{}",
+            want.len()
+        );
+        assert_eq!(hand, want);
+        let want_min = want
+            .iter()
+            .copied()
+            .min_by(|a, b| a.value.total_cmp(&b.value));
+        assert_eq!(summary.min, want_min);
+        assert_eq!(summary.beyond_influence, scene.len() - want.len());
     }
 
     #[test]
