@@ -74,6 +74,17 @@ pub(crate) fn sin_cos8(x: [Real; 8]) -> ([Real; 8], [Real; 8]) {
     (s.to_array(), c.to_array())
 }
 
+/// `(sin x, cos x)` through the same kernel as [`sin_cos8`], one lane: inlined, where std's is a
+/// libm call (~6% of one-branch IK). Same accuracy; beyond [`WIDE_SIN_COS_MAX`] it is std's.
+#[inline]
+pub(crate) fn sin_cos1(x: Real) -> (Real, Real) {
+    if x.abs() > WIDE_SIN_COS_MAX {
+        return x.sin_cos();
+    }
+    let (s, c) = f64x2::splat(x).sin_cos();
+    (s.to_array()[0], c.to_array()[0])
+}
+
 #[cold]
 #[inline(never)]
 fn sin_cos8_std(x: [Real; 8]) -> ([Real; 8], [Real; 8]) {
@@ -301,17 +312,18 @@ mod tests {
         (got - want).abs() / (want.abs().next_up() - want.abs())
     }
 
-    /// The accuracy [`sin_cos8`] documents, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
+    /// The accuracy [`sin_cos8`] and [`sin_cos1`] document, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
     /// where the result is near a zero; bitwise std beyond the kernel's range and for ±∞.
     #[test]
-    fn sin_cos8_is_within_2_ulp_of_std() {
+    fn sin_cos_kernels_are_within_2_ulp_of_std() {
         let check = |x4: [Real; 4]| {
             // Each input in two lanes of different halves, so every lane position is exercised.
             let x = [x4[0], x4[1], x4[2], x4[3], x4[3], x4[2], x4[1], x4[0]];
             let (s, c) = sin_cos8(x);
             for j in 0..8 {
                 let (ws, wc) = x[j].sin_cos();
-                for (got, want) in [(s[j], ws), (c[j], wc)] {
+                let (s1, c1) = sin_cos1(x[j]);
+                for (got, want) in [(s[j], ws), (c[j], wc), (s1, ws), (c1, wc)] {
                     let ok = ulps(got, want) <= 2.0 || (got - want).abs() <= 1e-26;
                     assert!(ok, "x = {:e}: {got:e} vs std {want:e}", x[j]);
                     if x[j].abs() > WIDE_SIN_COS_MAX || x[j].is_nan() {

@@ -7,8 +7,8 @@
 //! with `(x_E, y_E)` from the arm's [`ReferenceDirection`].
 
 use crate::kinematics::SINGULAR_TOL;
-use crate::kinematics::forward::chain;
-use crate::math::{JointVector, Pose, Real, Vec3};
+use crate::kinematics::forward::arm_points;
+use crate::math::{JointVector, Pose, Real, Vec3, sin_cos1};
 use crate::robot::{ArmModel, ReferenceDirection};
 
 /// Why no elbow circle exists for a pose: a typed outcome, not a failure of the library.
@@ -71,14 +71,14 @@ impl ElbowCircle {
     /// The elbow at angle `alpha` (radians), base frame.
     #[inline]
     pub fn point(&self, alpha: Real) -> Vec3 {
-        let (s, c) = alpha.sin_cos();
+        let (s, c) = sin_cos1(alpha);
         self.center + (self.x * c + self.y * s) * self.radius
     }
 
     /// The unit direction from the centre towards the elbow at `alpha`.
     #[inline]
     pub fn direction(&self, alpha: Real) -> Vec3 {
-        let (s, c) = alpha.sin_cos();
+        let (s, c) = sin_cos1(alpha);
         self.x * c + self.y * s
     }
 
@@ -216,7 +216,7 @@ pub fn elbow_circle(model: &ArmModel, base_from_flange: &Pose) -> Result<ElbowCi
 /// `atan2((E − S)·y_E, (E − S)·x_E)`: `O − S` is along `z_E`, so `E − S` and `E − O` give the
 /// same angle. Returns 0 when the elbow is on the S–W axis (stretched or folded flat).
 pub fn elbow_angle(model: &ArmModel, q: &JointVector) -> Real {
-    let p = chain(model, q).points;
+    let p = arm_points(model, q);
     let sw = p.wrist - p.shoulder;
     let n = sw.norm();
     if n < 1e-12 {

@@ -1,8 +1,9 @@
 //! Forward kinematics of the standard DH chain `T_i = Rz(q_i) Tz(d_i) Rx(α_i)` (all `a_i = 0`).
 //!
 //! Because every twist is ±π/2 (or 0 for joint 7), `R · Rz(q) · Rx(±π/2)` is a column shuffle of
-//! `R · Rz(q)`; the chain below uses that instead of general 4×4 products. A plain 4×4 DH product
-//! in the tests and the independent reference data in `tests/data/` check it.
+//! `R · Rz(q)` with one sign flip; the chain below uses that (see `Signed`) instead of general 4×4
+//! products. A plain 4×4 DH product in the tests and the independent reference data in
+//! `tests/data/` check it.
 
 use crate::math::{JointVector, Mat3, Pose, Real, Vec3, pose_from_parts, sin_cos8};
 use crate::robot::ArmModel;
@@ -20,7 +21,7 @@ pub struct ArmPoints {
     pub flange: Vec3,
 }
 
-/// `(sin q_i, cos q_i)` of all seven joints, in two four-lane calls rather than seven scalar
+/// `(sin q_i, cos q_i)` of all seven joints in one eight-lane call rather than seven scalar
 /// ones (the scalar calls were ~80% of FK).
 #[inline(always)]
 pub(crate) fn joint_sin_cos(q: &JointVector) -> ([Real; 7], [Real; 7]) {
@@ -29,22 +30,6 @@ pub(crate) fn joint_sin_cos(q: &JointVector) -> ([Real; 7], [Real; 7]) {
         [s[0], s[1], s[2], s[3], s[4], s[5], s[6]],
         [c[0], c[1], c[2], c[3], c[4], c[5], c[6]],
     )
-}
-
-/// `R · Rz(q) · Rx(σ·π/2)` for `σ = ±1`, or `R · Rz(q)` for `σ = 0`, from `s = sin q`,
-/// `c = cos q`.
-#[inline(always)]
-pub(crate) fn step(r: &Mat3, s: Real, c: Real, sigma: Real) -> Mat3 {
-    let m0 = r.column(0);
-    let m1 = r.column(1);
-    let a0 = m0 * c + m1 * s;
-    let a1 = m1 * c - m0 * s;
-    let a2 = r.column(2).into_owned();
-    if sigma == 0.0 {
-        Mat3::from_columns(&[a0, a1, a2])
-    } else {
-        Mat3::from_columns(&[a0, a2 * sigma, a1 * (-sigma)])
-    }
 }
 
 /// All eight frame rotations `R_0i` (i = 0..7) and the arm points.
@@ -59,10 +44,13 @@ pub(crate) fn chain(model: &ArmModel, q: &JointVector) -> Chain {
     let sg = model.alpha_signs();
     let (s, c) = joint_sin_cos(q);
     let mut rot = [Mat3::identity(); 8];
-    for i in 0..7 {
-        let sigma = if i < 6 { sg[i] } else { 0.0 };
-        rot[i + 1] = step(&rot[i], s[i], c[i], sigma);
+    let mut r = Signed::first(s[0], c[0], sg[0]);
+    rot[1] = r.matrix();
+    for i in 1..6 {
+        r = r.next(s[i], c[i], sg[i]);
+        rot[i + 1] = r.matrix();
     }
+    rot[7] = r.last(s[6], c[6]);
     let shoulder = model.shoulder();
     let elbow = shoulder + rot[2].column(2) * model.d_se();
     let wrist = elbow + rot[4].column(2) * model.d_ew();
@@ -75,6 +63,63 @@ pub(crate) fn chain(model: &ArmModel, q: &JointVector) -> Chain {
             wrist,
             flange,
         },
+    }
+}
+
+/// `R_0i` as `[u0, e1·u1, e2·u2]`, the signs `e1, e2 = ±1` kept apart from the columns.
+///
+/// A twist step turns `R` into `[a0, σ·a2, −σ·a1]` with `a0, a1` the columns of `R · Rz(q)`.
+/// Carrying `σ` as a sign and folding it into the next step's scalar `sin`/`cos` keeps the six
+/// vector sign flips per joint off FK's serial chain.
+#[derive(Clone, Copy)]
+struct Signed {
+    u: [Vec3; 3],
+    e1: Real,
+    e2: Real,
+}
+
+impl Signed {
+    /// `R_01 = Rz(q1) · Rx(σ·π/2)` written out.
+    #[inline(always)]
+    fn first(s: Real, c: Real, sigma: Real) -> Self {
+        Signed {
+            u: [Vec3::new(c, s, 0.0), Vec3::z(), Vec3::new(-s, c, 0.0)],
+            e1: sigma,
+            e2: -sigma,
+        }
+    }
+
+    /// `R · Rz(q) · Rx(σ·π/2)`, from `s = sin q`, `c = cos q`, `σ = ±1`.
+    #[inline(always)]
+    fn next(&self, s: Real, c: Real, sigma: Real) -> Self {
+        let [u0, u1, u2] = self.u;
+        let (s1, c1) = (s * self.e1, c * self.e1);
+        Signed {
+            u: [u0 * c + u1 * s1, u2, u1 * c1 - u0 * s],
+            e1: sigma * self.e2,
+            e2: -sigma,
+        }
+    }
+
+    /// `R · Rz(q)` (joint 7 has no twist) as a plain matrix.
+    #[inline(always)]
+    fn last(&self, s: Real, c: Real) -> Mat3 {
+        let [u0, u1, u2] = self.u;
+        let (s1, c1) = (s * self.e1, c * self.e1);
+        Mat3::from_columns(&[u0 * c + u1 * s1, u1 * c1 - u0 * s, u2 * self.e2])
+    }
+
+    /// `R` as a plain matrix.
+    #[inline(always)]
+    fn matrix(&self) -> Mat3 {
+        let [u0, u1, u2] = self.u;
+        Mat3::from_columns(&[u0, u1 * self.e1, u2 * self.e2])
+    }
+
+    /// `R`'s z column times `d`.
+    #[inline(always)]
+    fn z_times(&self, d: Real) -> Vec3 {
+        self.u[2] * (self.e2 * d)
     }
 }
 
@@ -92,21 +137,16 @@ pub(crate) fn chain(model: &ArmModel, q: &JointVector) -> Chain {
 pub fn forward_kinematics(model: &ArmModel, q: &JointVector) -> Pose {
     let sg = model.alpha_signs();
     let (s, c) = joint_sin_cos(q);
-    let mut r = Mat3::identity();
-    let mut p = model.shoulder();
-    for i in 0..7 {
-        // Frame i's z axis (= R_0i column 2) carries the offset d_{i+1} of the next link.
-        if i == 2 {
-            p += r.column(2) * model.d_se();
-        } else if i == 4 {
-            p += r.column(2) * model.d_ew();
-        } else if i == 6 {
-            p += r.column(2) * model.d_wf();
-        }
-        let sigma = if i < 6 { sg[i] } else { 0.0 };
-        r = step(&r, s[i], c[i], sigma);
-    }
-    pose_from_parts(&r, &p)
+    // Two halves at once, then one product: the serial chain is four steps, not seven.
+    let r02 = Signed::first(s[0], c[0], sg[0]).next(s[1], c[1], sg[1]);
+    let r04 = r02.next(s[2], c[2], sg[2]).next(s[3], c[3], sg[3]);
+    let r46 = Signed::first(s[4], c[4], sg[4]).next(s[5], c[5], sg[5]);
+    let r04m = r04.matrix();
+    let p = model.shoulder()
+        + r02.z_times(model.d_se())
+        + r04.z_times(model.d_ew())
+        + r04m * r46.z_times(model.d_wf());
+    pose_from_parts(&(r04m * r46.last(s[6], c[6])), &p)
 }
 
 /// The tool in the base frame: `base_from_flange(q) · flange_from_tool`.
@@ -120,8 +160,23 @@ pub fn world_from_tool(model: &ArmModel, q: &JointVector) -> Pose {
 }
 
 /// S, E, W and the flange origin for `q`, base frame.
+#[inline]
 pub fn arm_points(model: &ArmModel, q: &JointVector) -> ArmPoints {
-    chain(model, q).points
+    let sg = model.alpha_signs();
+    let (s, c) = joint_sin_cos(q);
+    let shoulder = model.shoulder();
+    let mut r = Signed::first(s[0], c[0], sg[0]).next(s[1], c[1], sg[1]);
+    let elbow = shoulder + r.z_times(model.d_se());
+    r = r.next(s[2], c[2], sg[2]).next(s[3], c[3], sg[3]);
+    let wrist = elbow + r.z_times(model.d_ew());
+    r = r.next(s[4], c[4], sg[4]).next(s[5], c[5], sg[5]);
+    let flange = wrist + r.z_times(model.d_wf());
+    ArmPoints {
+        shoulder,
+        elbow,
+        wrist,
+        flange,
+    }
 }
 
 /// Every DH frame in the base frame: `base_from_frame_i` for i = 0..7 (frame 0 is the base,

@@ -139,25 +139,27 @@ struct ZyzArgs {
 fn zyz_args(m: &Mat3) -> ZyzArgs {
     let (m13, m23, m33) = (m[(0, 2)], m[(1, 2)], m[(2, 2)]);
     let sb = (m13 * m13 + m23 * m23).sqrt();
-    // (cos a, sin a) straight from the third column; no trig needed. At sb = 0 the first
-    // pivot is 0 by convention (atan2(0, 1)).
-    // Reciprocals, then products: two divisions instead of four (the divider is the IK's
-    // bottleneck).
-    let (ya, xa, ca, sa) = if sb == 0.0 {
-        (0.0, 1.0, 1.0, 0.0)
+    // (cos a, sin a) = (m13, m23)/sb, but only the direction of the residual's (n11, n21)
+    // matters to its atan2, so both are kept scaled by k = sb > 0: no division on the serial
+    // path (the divider and square root bound the IK). Very small sb takes the division, so
+    // the products stay far from subnormal; at sb = 0 the first pivot is 0 by convention
+    // (atan2(0, 1)).
+    let (ya, xa, ca, sa, k) = if sb > 1e-100 {
+        (m23, m13, m13, m23, sb)
+    } else if sb == 0.0 {
+        (0.0, 1.0, 1.0, 0.0, 1.0)
     } else {
         let inv = 1.0 / sb;
-        (m23, m13, m13 * inv, m23 * inv)
+        (m23, m13, m13 * inv, m23 * inv, 1.0)
     };
-    // Use the normalised (sin b, cos b) pair so the residual is an exact z rotation.
-    let inv_nb = 1.0 / (sb * sb + m33 * m33).sqrt();
-    let (sbn, cbn) = (sb * inv_nb, m33 * inv_nb);
-    let n11 = cbn * (ca * m[(0, 0)] + sa * m[(1, 0)]) - sbn * m[(2, 0)];
-    let n21 = -sa * m[(0, 0)] + ca * m[(1, 0)];
+    // (sin b, cos b) = (sb, m33): the third column of a rotation is a unit vector to rounding,
+    // so normalising the pair would change nothing that the round-trip tests can see.
+    let n11 = m33 * (ca * m[(0, 0)] + sa * m[(1, 0)]) - (sb * k) * m[(2, 0)];
+    let n21 = ca * m[(1, 0)] - sa * m[(0, 0)];
     ZyzArgs {
         y: [ya, sb, n21],
         x: [xa, m33, n11],
-        sin_b: sbn,
+        sin_b: sb,
     }
 }
 
@@ -236,7 +238,8 @@ impl IkTarget {
         let c = &self.circle;
         let dir = c.direction(alpha);
         let elbow = c.center + dir * c.radius;
-        let u = (elbow - c.shoulder) / model.d_se();
+        // A reciprocal that depends on the model only, so it is off the serial path.
+        let u = (elbow - c.shoulder) * (1.0 / model.d_se());
         let nu = c.z.cross(&dir) * (s[2] * s[3] * s4);
         let ey = u * s[2];
         Mat3::from_columns(&[ey.cross(&nu), ey, nu])
@@ -344,6 +347,13 @@ impl IkTarget {
     /// The solution on one branch at elbow angle `alpha` (radians).
     #[inline]
     pub fn solve_branch(&self, model: &ArmModel, alpha: Real, branch: Branch) -> IkSolution {
+        self.solve_branch_inline(model, alpha, branch)
+    }
+
+    /// [`Self::solve_branch`], always inlined: [`solve_ik_branch`] builds the target and solves
+    /// it once, and as one body the two overlap; a call between them cost ~10% of it.
+    #[inline(always)]
+    fn solve_branch_inline(&self, model: &ArmModel, alpha: Real, branch: Branch) -> IkSolution {
         let (sh, wr) = self.decompose(model, alpha);
         let negative = branch.index() & 2 != 0;
         // The same atan2 arguments as `solve` uses for this elbow sign, so both agree exactly.
@@ -422,7 +432,7 @@ pub fn solve_ik_branch(
     alpha: Real,
     branch: Branch,
 ) -> Result<IkSolution, Unreachable> {
-    Ok(IkTarget::new(model, base_from_flange)?.solve_branch(model, alpha, branch))
+    Ok(IkTarget::new(model, base_from_flange)?.solve_branch_inline(model, alpha, branch))
 }
 
 #[cfg(test)]
