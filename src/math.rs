@@ -218,8 +218,11 @@ pub fn pose_from_matrix(m: &Matrix4<Real>) -> Result<Pose, PoseError> {
         });
     }
     // Shepperd's quaternion extraction then normalisation: exact for a rotation, and within
-    // the tolerance of the input for a slightly non-orthonormal one.
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    // the tolerance of the input for a slightly non-orthonormal one. nalgebra's extraction
+    // does not normalise, and a quaternion off unit is not a rigid motion.
+    let rotation = UnitQuaternion::new_normalize(
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)).into_inner(),
+    );
     let translation = Vec3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
     Ok(Isometry3::from_parts(
         Translation3::from(translation),
@@ -298,6 +301,13 @@ mod tests {
             pose_from_matrix(&bad),
             Err(PoseError::NotFinite { row: 2, col: 3 })
         );
+        // Seven printed digits (what a CSV often carries) are accepted, and still give a unit
+        // quaternion: a rigid motion within the input's own rounding.
+        let rounded = m.map(|x| format!("{x:.7}").parse::<Real>().unwrap());
+        let back = pose_from_matrix(&rounded).unwrap();
+        let norm = back.rotation.quaternion().norm();
+        assert!((norm - 1.0).abs() < 1e-15, "quaternion norm {norm}");
+        assert!((back.to_homogeneous() - rounded).abs().max() < 1e-6);
         // A reflection is not a rotation.
         let mut refl = Matrix4::identity();
         refl[(0, 0)] = -1.0;
