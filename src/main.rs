@@ -474,7 +474,30 @@ async fn shutdown_signal() {
     }
 }
 
+/// The x86-64 features this binary was compiled to assume (`.cargo/config.toml` builds for
+/// x86-64-v3) that the CPU lacks, if any.
+fn missing_cpu_features() -> Option<&'static str> {
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "avx2",
+        target_feature = "fma"
+    ))]
+    if !(std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
+    {
+        return Some("AVX2 and FMA");
+    }
+    None
+}
+
 fn main() -> ExitCode {
+    // Before anything else runs: code built for AVX2 would die with SIGILL, and say nothing.
+    if let Some(features) = missing_cpu_features() {
+        eprintln!(
+            "elbowroom: this build needs a CPU with {features} (built for x86-64-v3); \
+             rebuild for this one with RUSTFLAGS=\"-C target-cpu=native\" cargo build --release"
+        );
+        return ExitCode::FAILURE;
+    }
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
