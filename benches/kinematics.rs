@@ -10,33 +10,14 @@ use k::InverseKinematicsSolver as _;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use elbowroom::kinematics::{
-    Branch, augmented_jacobian, elbow_angle, forward_kinematics, solve_ik, solve_ik_branch,
+    augmented_jacobian, elbow_angle, forward_kinematics, solve_ik, solve_ik_branch,
 };
-use elbowroom::math::{JointVector, PI, Pose};
+use elbowroom::math::Pose;
 use elbowroom::robot::{ArmModel, preset};
-use rand::{RngExt, SeedableRng, rngs::StdRng};
 
-const POOL: usize = 128;
+mod common;
 
-struct Pool {
-    q: Vec<JointVector>,
-    pose: Vec<Pose>,
-    alpha: Vec<f64>,
-    branch: Vec<Branch>,
-}
-
-fn pool(arm: &ArmModel) -> Pool {
-    let mut rng = StdRng::seed_from_u64(7);
-    let q: Vec<JointVector> = (0..POOL)
-        .map(|_| JointVector::from_fn(|_, _| rng.random_range(-PI..PI)))
-        .collect();
-    Pool {
-        pose: q.iter().map(|q| forward_kinematics(arm, q)).collect(),
-        alpha: q.iter().map(|q| elbow_angle(arm, q)).collect(),
-        branch: q.iter().map(Branch::of).collect(),
-        q,
-    }
-}
+use common::{POOL, pool};
 
 /// The same arm as a `k` chain: joint i turns about z after the fixed `Tz(d) Rx(α)` of link i−1.
 fn k_chain(arm: &ArmModel) -> k::SerialChain<f64> {
