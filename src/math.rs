@@ -242,6 +242,7 @@ pub fn pose_from_xyz_rpy(xyz: [Real; 3], rpy: [Real; 3]) -> Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::Rng;
 
     #[test]
     fn wrap_is_in_half_open_interval() {
@@ -322,8 +323,9 @@ mod tests {
         (got - want).abs() / (want.abs().next_up() - want.abs())
     }
 
-    /// The accuracy [`sin_cos8`] and [`sin_cos1`] document, checked against std: ≤ 2 ulp, or ≤ 1e-26 absolute
-    /// where the result is near a zero; bitwise std beyond the kernel's range and for ±∞.
+    /// The accuracy [`sin_cos8`] and [`sin_cos1`] document, checked against std: ≤ 2 ulp, or
+    /// ≤ 1e-26 absolute where the result is near a zero; bitwise std beyond the kernel's range
+    /// and for ±∞.
     #[test]
     fn sin_cos_kernels_are_within_2_ulp_of_std() {
         let check = |x4: [Real; 4]| {
@@ -360,13 +362,8 @@ mod tests {
             check([b.next_down(), b, b.next_up(), -b.next_up()]);
         }
         // Random magnitudes up to far beyond the limit (those take the std fallback).
-        let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
-        let mut uniform = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as Real / (1u64 << 53) as Real
-        };
+        let mut rng = Rng(0x9E37_79B9_7F4A_7C15_u64);
+        let mut uniform = || rng.next();
         for _ in 0..n {
             let x =
                 [0; 4].map(|_| (uniform() - 0.5) * (2.0 as Real).powi((uniform() * 40.0) as i32));
@@ -417,13 +414,8 @@ mod tests {
                 }
             }
         };
-        let mut seed = 0x2545_F491_4F6C_DD1D_u64;
-        let mut uniform = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as Real / (1u64 << 53) as Real
-        };
+        let mut rng = Rng(0x2545_F491_4F6C_DD1D_u64);
+        let mut uniform = || rng.next();
         let n = if cfg!(debug_assertions) {
             200_000
         } else {

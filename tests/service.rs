@@ -5,6 +5,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use elbowroom::robot::Catalogue;
+use elbowroom::service::bench::BenchSettings;
 use elbowroom::service::pb;
 use elbowroom::service::pb::kinematics_client::KinematicsClient;
 use elbowroom::service::pb::redundancy_client::RedundancyClient;
@@ -1153,12 +1154,11 @@ async fn oversized_messages_are_resource_exhausted() {
     srv.stop().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn bench_client_gets_every_reply_in_order() {
-    use elbowroom::service::bench::{BenchSettings, run_bench};
-    let srv = TestServer::start(Limits::default()).await;
-    let report = run_bench(&BenchSettings {
-        endpoint: format!("http://{}", srv.addr),
+/// A short load-generator run on the paper arm against `endpoint`: two streams on two
+/// connections at 100 Hz for 0.3 s; tests override what they exercise.
+fn bench_settings(endpoint: String) -> BenchSettings {
+    BenchSettings {
+        endpoint,
         robot: "paper".into(),
         seed: Q.to_vec(),
         streams: 2,
@@ -1170,9 +1170,16 @@ async fn bench_client_gets_every_reply_in_order() {
         radius: 0.02,
         period: 2.0,
         token: None,
-    })
-    .await
-    .unwrap();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bench_client_gets_every_reply_in_order() {
+    use elbowroom::service::bench::run_bench;
+    let srv = TestServer::start(Limits::default()).await;
+    let report = run_bench(&bench_settings(format!("http://{}", srv.addr)))
+        .await
+        .unwrap();
     assert_eq!(report.sent, 60, "{}", report.summary());
     assert_eq!(report.received, 60);
     assert_eq!((report.missing, report.out_of_order), (0, 0));
@@ -1183,21 +1190,12 @@ async fn bench_client_gets_every_reply_in_order() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unary_bench_chains_resolve_calls() {
-    use elbowroom::service::bench::{BenchSettings, run_unary_bench};
+    use elbowroom::service::bench::run_unary_bench;
     let srv = TestServer::start(Limits::default()).await;
     let report = run_unary_bench(&BenchSettings {
-        endpoint: format!("http://{}", srv.addr),
-        robot: "paper".into(),
-        seed: Q.to_vec(),
-        streams: 2,
         connections: 1,
-        tls_ca_pem: None,
-        tls_domain: None,
-        rate: 100.0,
         seconds: 0.2,
-        radius: 0.02,
-        period: 2.0,
-        token: None,
+        ..bench_settings(format!("http://{}", srv.addr))
     })
     .await
     .unwrap();
@@ -1218,21 +1216,14 @@ async fn unary_bench_chains_resolve_calls() {
 /// 32 streams × 1 kHz; this test passes with or without that fix, it is a smoke test.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn commands_buffered_ahead_of_the_sessions_do_not_kill_the_connection() {
-    use elbowroom::service::bench::{BenchSettings, run_bench};
+    use elbowroom::service::bench::run_bench;
     let srv = TestServer::start(Limits::default()).await;
     let report = run_bench(&BenchSettings {
-        endpoint: format!("http://{}", srv.addr),
-        robot: "paper".into(),
-        seed: Q.to_vec(),
         streams: 16,
         connections: 1,
-        tls_ca_pem: None,
-        tls_domain: None,
         rate: 1000.0,
         seconds: 0.04,
-        radius: 0.02,
-        period: 2.0,
-        token: None,
+        ..bench_settings(format!("http://{}", srv.addr))
     })
     .await
     .unwrap();
@@ -1335,20 +1326,12 @@ async fn tls_server_answers_a_tls_client_and_refuses_plaintext() {
     assert!(untrusted.is_err());
 
     // The load generator speaks TLS too: two streams on two connections, every reply in order.
-    use elbowroom::service::bench::{BenchSettings, run_bench};
+    use elbowroom::service::bench::run_bench;
     let report = run_bench(&BenchSettings {
-        endpoint: format!("https://{addr}"),
-        robot: "paper".into(),
-        seed: Q.to_vec(),
-        streams: 2,
-        connections: 2,
         tls_ca_pem: Some(pem.clone()),
         tls_domain: Some("localhost".into()),
-        rate: 100.0,
         seconds: 0.1,
-        radius: 0.02,
-        period: 2.0,
-        token: None,
+        ..bench_settings(format!("https://{addr}"))
     })
     .await
     .unwrap();
