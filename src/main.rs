@@ -196,10 +196,9 @@ impl ResolveArgs {
         }
     }
 
-    fn world(&self, model: &elbowroom::robot::ArmModel) -> Result<World, String> {
+    fn world(&self) -> Result<World, String> {
         match &self.world {
-            Some(p) => load_world(p, &model.world_from_base().translation.vector)
-                .map_err(|e| e.to_string()),
+            Some(p) => load_world(p).map_err(|e| e.to_string()),
             None => Ok(World::new()),
         }
     }
@@ -243,7 +242,7 @@ fn run(args: Args) -> Result<(), String> {
         Command::Resolve { robot, resolve } => {
             let cat = catalogue(robot.config.as_ref())?;
             let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
-            let world = resolve.world(model)?;
+            let world = resolve.world()?;
             resolve.settings().validate().map_err(|e| e.to_string())?;
             cli::run_resolve(model, &world, resolve.settings(), resolve.dt, stdin, stdout)
                 .map_err(|e| e.to_string())
@@ -255,7 +254,7 @@ fn run(args: Args) -> Result<(), String> {
         } => {
             let cat = catalogue(robot.config.as_ref())?;
             let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
-            let world = resolve.world(model)?;
+            let world = resolve.world()?;
             let path = PathSettings {
                 samples,
                 ..PathSettings::default()
@@ -351,7 +350,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         .map_err(|e| format!("[resolver]: {e}"))?;
     let service = Service::new(cat, config);
     for (name, path) in &file.worlds {
-        let w = load_world(path, &elbowroom::math::Vec3::zeros()).map_err(|e| e.to_string())?;
+        let w = load_world(path).map_err(|e| e.to_string())?;
         service
             .put_world(name, w)
             .map_err(|e| format!("world {name:?}: {e}"))?;

@@ -1,7 +1,6 @@
 //! The gRPC service end to end: a real tonic client against a server on `127.0.0.1:0`, shut
 //! down with a oneshot (STYLE.md: never fixed ports).
 
-use std::net::SocketAddr;
 use std::time::Duration;
 
 use elbowroom::robot::Catalogue;
@@ -14,70 +13,11 @@ use elbowroom::service::pb::teleop_client::TeleopClient;
 use elbowroom::service::pb::worlds_client::WorldsClient;
 use elbowroom::service::{Limits, Service, ServiceConfig};
 use tokio::sync::{mpsc, oneshot};
+
+use crate::util::server::{Session, TestServer, pose_cmd, spawn_serve, start};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 use tonic::transport::Channel;
-
-/// A server on an ephemeral port; dropping it shuts the server down.
-struct TestServer {
-    addr: SocketAddr,
-    service: Service,
-    stop: Option<oneshot::Sender<()>>,
-    task: Option<tokio::task::JoinHandle<()>>,
-}
-
-impl TestServer {
-    async fn start(limits: Limits) -> TestServer {
-        let service = Service::new(
-            Catalogue::builtin(),
-            ServiceConfig {
-                limits,
-                ..ServiceConfig::default()
-            },
-        );
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let (stop, rx) = oneshot::channel();
-        let s = service.clone();
-        let task = tokio::spawn(async move {
-            s.serve(listener, async {
-                let _ = rx.await;
-            })
-            .await
-            .expect("server runs until stopped");
-        });
-        TestServer {
-            addr,
-            service,
-            stop: Some(stop),
-            task: Some(task),
-        }
-    }
-
-    async fn channel(&self) -> Channel {
-        Channel::from_shared(format!("http://{}", self.addr))
-            .unwrap()
-            .connect()
-            .await
-            .unwrap()
-    }
-
-    async fn stop(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        tokio::time::timeout(Duration::from_secs(10), self.task.take().unwrap())
-            .await
-            .expect("graceful shutdown within 10 s")
-            .unwrap();
-    }
-}
-
-impl Drop for TestServer {
-    fn drop(&mut self) {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-    }
-}
 
 /// A configuration of the `paper` arm well inside its limits, away from singularities.
 const Q: [f64; 7] = [0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3];
@@ -508,6 +448,7 @@ async fn worlds_create_update_delete_with_versions_and_limits() {
                     z: 1.0,
                 }),
                 offset: 0.0,
+                ..Default::default()
             }],
             obstacles: vec![ball("b0", 2.0, 2.0, 2.0, 0.1)],
         })
@@ -553,6 +494,7 @@ async fn worlds_create_update_delete_with_versions_and_limits() {
     let got = w
         .get_world(pb::GetWorldRequest {
             world: "cell".into(),
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -585,6 +527,7 @@ async fn worlds_create_update_delete_with_versions_and_limits() {
     let e = w
         .get_world(pb::GetWorldRequest {
             world: "cell".into(),
+            ..Default::default()
         })
         .await
         .unwrap_err();
@@ -642,70 +585,6 @@ async fn health_and_reflection_list_the_services() {
         assert!(names.contains(&want), "{want} in {names:?}");
     }
     srv.stop().await;
-}
-
-/// An open teleop stream: send requests, read responses.
-struct Session {
-    tx: mpsc::Sender<pb::TeleopRequest>,
-    rx: tonic::Streaming<pb::TeleopResponse>,
-}
-
-impl Session {
-    async fn open(ch: &Channel, start: pb::SessionStart) -> Result<Session, tonic::Status> {
-        let (tx, rx) = mpsc::channel(16);
-        tx.send(pb::TeleopRequest {
-            msg: Some(pb::teleop_request::Msg::Start(start)),
-        })
-        .await
-        .unwrap();
-        let rx = TeleopClient::new(ch.clone())
-            .teleoperate(ReceiverStream::new(rx))
-            .await?
-            .into_inner();
-        Ok(Session { tx, rx })
-    }
-
-    async fn send(&self, msg: pb::teleop_request::Msg) {
-        self.tx
-            .send(pb::TeleopRequest { msg: Some(msg) })
-            .await
-            .unwrap();
-    }
-
-    async fn next(&mut self) -> pb::teleop_response::Msg {
-        tokio::time::timeout(Duration::from_secs(20), self.rx.message())
-            .await
-            .expect("a reply within 20 s")
-            .unwrap()
-            .expect("the stream stays open")
-            .msg
-            .unwrap()
-    }
-
-    async fn solution(&mut self) -> pb::TeleopSolution {
-        match self.next().await {
-            pb::teleop_response::Msg::Solution(s) => s,
-            other => panic!("solution expected, got {other:?}"),
-        }
-    }
-}
-
-fn pose_cmd(seq: u64, p: pb::Pose, dt: f64) -> pb::teleop_request::Msg {
-    pb::teleop_request::Msg::Command(pb::TeleopCommand {
-        seq,
-        target: Some(pb::teleop_command::Target::BaseFromFlange(p)),
-        dt,
-        preferred_alpha: None,
-    })
-}
-
-fn start(robot: &str, world: &str, seed: &[f64]) -> pb::SessionStart {
-    pb::SessionStart {
-        robot: robot.into(),
-        world: world.into(),
-        options: None,
-        seed: seed.to_vec(),
-    }
 }
 
 #[tokio::test]
@@ -835,6 +714,7 @@ async fn teleop_world_update_mid_stream_is_seen_by_the_next_command() {
     let got = w
         .get_world(pb::GetWorldRequest {
             world: "shared".into(),
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -932,27 +812,6 @@ async fn teleop_two_robots_at_once() {
 /// Starts the real binary as `serve --addr 127.0.0.1:0 --config CFG` and reads the bound address
 /// from its first stdout line.
 #[cfg(unix)]
-fn spawn_serve(cfg: &std::path::Path) -> (std::process::Child, String) {
-    use std::io::BufRead as _;
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--config"])
-        .arg(cfg)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .expect(&line)
-        .to_owned();
-    (child, addr)
-}
-
 /// `elbowroom serve --addr 127.0.0.1:0` prints its address, answers, and exits 0 on SIGTERM.
 #[cfg(unix)]
 #[tokio::test]
@@ -990,6 +849,7 @@ async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
     let cell = WorldsClient::new(ch.clone())
         .get_world(pb::GetWorldRequest {
             world: "cell".into(),
+            ..Default::default()
         })
         .await
         .unwrap()

@@ -4,6 +4,8 @@
 //! - `ik_round_trip`: FK∘IK on every branch, for the presets and random SRS arms (proptest).
 //! - `singularities`: the neighbourhoods of every singularity give finite, flagged answers.
 //! - `cli`: the batch command line end to end.
+//! - `doors`: a world means the same through every door (files, each RPC, a stream), and no
+//!   `OK` over gRPC or from the CLI is unsafe by geometry computed in the test.
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
 //!   changes, and reports every outcome honestly; the paper demo's rows are safe.
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
@@ -12,6 +14,7 @@
 mod util;
 
 mod cli;
+mod doors;
 mod fk_reference;
 mod ik_round_trip;
 mod path;

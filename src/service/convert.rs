@@ -13,7 +13,9 @@ use crate::redundancy::{
     ArcSet, Diagnostics, MinClearance, Outcome, Plane, ResolverSettings, SessionState, Solution,
 };
 use crate::robot::ArmModel;
-use crate::world::{Link, Obstacle, ObstacleShape};
+use crate::world::{
+    EditError, Link, Obstacle, ObstacleShape, PlaneSpec, SceneError, World, WorldEdit,
+};
 
 /// How far a quaternion's norm may be from 1 before it is rejected (DESIGN.md §5).
 pub const QUATERNION_TOL: Real = 1e-6;
@@ -165,95 +167,229 @@ pub fn settings(
     Ok(s)
 }
 
-/// A world-frame plane.
-pub fn plane(field: &str, p: &pb::Plane) -> Result<Plane, Error> {
-    let n = vec3(&format!("{field}.normal"), p.normal.as_ref())?;
-    let d = finite(&format!("{field}.offset"), p.offset)?;
-    let len = n.norm();
-    if len < 1e-9 {
+/// A world-frame plane as the user wrote it: only its form is checked here; what it means is
+/// fixed by [`PlaneSpec::build`], the same for every door.
+pub fn plane(field: &str, p: &pb::Plane) -> Result<PlaneSpec, Error> {
+    if p.points.is_empty() {
+        let normal = vec3(&format!("{field}.normal"), p.normal.as_ref())?;
+        if p.safe_point.is_some() {
+            return Err(Error::invalid(
+                format!("{field}.safe_point"),
+                "goes with `points`; with `normal` and `offset` the safe side is normal·x + offset ≥ 0",
+            ));
+        }
+        let offset = finite(&format!("{field}.offset"), p.offset)?;
+        return Ok(PlaneSpec::NormalOffset { normal, offset });
+    }
+    if p.normal.is_some() || p.offset != 0.0 {
         return Err(Error::invalid(
-            format!("{field}.normal"),
-            "must be non-zero",
+            field,
+            "give either `normal` and `offset`, or three `points` (with an optional `safe_point`), not both",
         ));
     }
-    Plane::new(n / len, d).map_err(|e| Error::invalid(field, e.to_string()))
+    if p.points.len() != 3 {
+        return Err(Error::invalid(
+            format!("{field}.points"),
+            format!("needs exactly 3 points, got {}", p.points.len()),
+        ));
+    }
+    let mut points = [Vec3::zeros(); 3];
+    for (i, (dst, src)) in points.iter_mut().zip(&p.points).enumerate() {
+        *dst = vec3(&format!("{field}.points[{i}]"), Some(src))?;
+    }
+    let safe_point = p
+        .safe_point
+        .as_ref()
+        .map(|s| vec3(&format!("{field}.safe_point"), Some(s)))
+        .transpose()?;
+    Ok(PlaneSpec::Points { points, safe_point })
 }
 
-/// An obstacle (shape checks beyond finiteness are the scene's, reported on insertion).
+/// A plane as the server holds it: unit normal, offset in metres.
+pub fn plane_out(p: &Plane) -> pb::Plane {
+    pb::Plane {
+        normal: Some(vec3_out(p.normal())),
+        offset: p.offset(),
+        points: Vec::new(),
+        safe_point: None,
+    }
+}
+
+/// An obstacle as the user wrote it: fields present and finite. Sizes, hulls and meshes are
+/// validated by the scene on insertion ([`Scene::add`](crate::world::Scene::add)), the one
+/// constructor every door goes through.
 pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
     use pb::obstacle::Shape;
     let pose = pose(
         &format!("{field}.world_from_shape"),
         o.world_from_shape.as_ref(),
     )?;
-    let positive = |f: &str, x: Real| -> Result<Real, Error> {
-        if x.is_finite() && x > 0.0 {
-            Ok(x)
-        } else {
-            Err(Error::invalid(
-                format!("{field}.{f}"),
-                format!("must be finite and > 0 m, got {x}"),
-            ))
-        }
+    let num = |f: &str, x: Real| finite(&format!("{field}.{f}"), x);
+    let points = |f: &str, ps: &[pb::Vec3]| {
+        ps.iter()
+            .enumerate()
+            .map(|(i, p)| vec3(&format!("{field}.{f}[{i}]"), Some(p)))
+            .collect::<Result<Vec<_>, _>>()
     };
     let shape = match o.shape.as_ref() {
         None => return Err(Error::invalid(format!("{field}.shape"), "is required")),
-        Some(Shape::Cuboid(c)) => {
-            let h = vec3(
+        Some(Shape::Cuboid(c)) => ObstacleShape::Cuboid {
+            half_extents: vec3(
                 &format!("{field}.cuboid.half_extents"),
                 c.half_extents.as_ref(),
-            )?;
-            for (c, x) in ["x", "y", "z"].iter().zip(h.iter()) {
-                positive(&format!("cuboid.half_extents.{c}"), *x)?;
-            }
-            ObstacleShape::Cuboid { half_extents: h }
-        }
+            )?,
+        },
         Some(Shape::Ball(b)) => ObstacleShape::Ball {
-            radius: positive("ball.radius", b.radius)?,
+            radius: num("ball.radius", b.radius)?,
         },
-        Some(Shape::Capsule(c)) => {
-            if !(c.half_height.is_finite() && c.half_height >= 0.0) {
-                return Err(Error::invalid(
-                    format!("{field}.capsule.half_height"),
-                    format!("must be finite and >= 0 m, got {}", c.half_height),
-                ));
-            }
-            ObstacleShape::Capsule {
-                half_height: c.half_height,
-                radius: positive("capsule.radius", c.radius)?,
-            }
-        }
+        Some(Shape::Capsule(c)) => ObstacleShape::Capsule {
+            half_height: num("capsule.half_height", c.half_height)?,
+            radius: num("capsule.radius", c.radius)?,
+        },
         Some(Shape::Cylinder(c)) => ObstacleShape::Cylinder {
-            half_height: positive("cylinder.half_height", c.half_height)?,
-            radius: positive("cylinder.radius", c.radius)?,
+            half_height: num("cylinder.half_height", c.half_height)?,
+            radius: num("cylinder.radius", c.radius)?,
         },
-        Some(Shape::ConvexHull(h)) => {
-            let points = h
-                .points
-                .iter()
-                .enumerate()
-                .map(|(i, p)| vec3(&format!("{field}.convex_hull.points[{i}]"), Some(p)))
-                .collect::<Result<Vec<_>, _>>()?;
-            if points.len() < 4 {
+        Some(Shape::ConvexHull(h)) => ObstacleShape::ConvexHull {
+            points: points("convex_hull.points", &h.points)?,
+        },
+        Some(Shape::HalfSpace(h)) => ObstacleShape::HalfSpace {
+            normal: vec3(&format!("{field}.half_space.normal"), h.normal.as_ref())?,
+        },
+        Some(Shape::TriMesh(m)) => {
+            if m.indices.len() % 3 != 0 {
                 return Err(Error::invalid(
-                    format!("{field}.convex_hull.points"),
-                    format!("needs at least 4 points, got {}", points.len()),
+                    format!("{field}.tri_mesh.indices"),
+                    format!(
+                        "holds three indices per triangle, so a multiple of 3; got {}",
+                        m.indices.len()
+                    ),
                 ));
             }
-            ObstacleShape::ConvexHull { points }
-        }
-        Some(Shape::HalfSpace(h)) => {
-            let n = vec3(&format!("{field}.half_space.normal"), h.normal.as_ref())?;
-            if n.norm() < 1e-9 {
-                return Err(Error::invalid(
-                    format!("{field}.half_space.normal"),
-                    "must be non-zero",
-                ));
+            ObstacleShape::TriMesh {
+                vertices: points("tri_mesh.vertices", &m.vertices)?,
+                indices: m
+                    .indices
+                    .chunks_exact(3)
+                    .map(|t| [t[0], t[1], t[2]])
+                    .collect(),
             }
-            ObstacleShape::HalfSpace { normal: n }
         }
     };
     Ok(Obstacle::new(o.name.clone(), shape, pose))
+}
+
+/// An obstacle as a message (the inverse of [`obstacle`]).
+pub fn obstacle_out(o: &Obstacle) -> pb::Obstacle {
+    use pb::obstacle::{self as po, Shape};
+    let pts = |ps: &[Vec3]| ps.iter().map(vec3_out).collect();
+    let shape = match &o.shape {
+        ObstacleShape::Cuboid { half_extents } => Shape::Cuboid(po::Cuboid {
+            half_extents: Some(vec3_out(half_extents)),
+        }),
+        ObstacleShape::Ball { radius } => Shape::Ball(po::Ball { radius: *radius }),
+        ObstacleShape::Capsule {
+            half_height,
+            radius,
+        } => Shape::Capsule(po::Capsule {
+            half_height: *half_height,
+            radius: *radius,
+        }),
+        ObstacleShape::Cylinder {
+            half_height,
+            radius,
+        } => Shape::Cylinder(po::Cylinder {
+            half_height: *half_height,
+            radius: *radius,
+        }),
+        ObstacleShape::ConvexHull { points } => Shape::ConvexHull(po::ConvexHull {
+            points: pts(points),
+        }),
+        ObstacleShape::TriMesh { vertices, indices } => Shape::TriMesh(po::TriMesh {
+            vertices: pts(vertices),
+            indices: indices.iter().flatten().copied().collect(),
+        }),
+        ObstacleShape::HalfSpace { normal } => Shape::HalfSpace(po::HalfSpace {
+            normal: Some(vec3_out(normal)),
+        }),
+    };
+    pb::Obstacle {
+        name: o.name.clone(),
+        world_from_shape: Some(pose_out(&o.world_from_shape)),
+        shape: Some(shape),
+    }
+}
+
+/// An update message as a [`WorldEdit`], every entry checked for form; `prefix` (e.g.
+/// `world_update.`) goes before each field name in errors.
+pub fn world_edit(prefix: &str, u: &pb::UpdateWorldRequest) -> Result<WorldEdit, Error> {
+    if !u.replace_planes && !u.planes.is_empty() {
+        return Err(Error::invalid(
+            format!("{prefix}planes"),
+            "given without replace_planes = true",
+        ));
+    }
+    let planes = u
+        .planes
+        .iter()
+        .enumerate()
+        .map(|(i, p)| plane(&format!("{prefix}planes[{i}]"), p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let add_obstacles = u
+        .add_obstacles
+        .iter()
+        .enumerate()
+        .map(|(i, o)| obstacle(&format!("{prefix}add_obstacles[{i}]"), o))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(WorldEdit {
+        planes: u.replace_planes.then_some(planes),
+        clear_obstacles: u.clear_obstacles,
+        add_obstacles,
+    })
+}
+
+/// A refused edit as the field it names; `prefix` as in [`world_edit`].
+pub fn edit_error(prefix: &str, e: EditError) -> Error {
+    match e {
+        EditError::Plane { index, source } => {
+            Error::invalid(format!("{prefix}planes[{index}]"), source.to_string())
+        }
+        EditError::Obstacle {
+            index,
+            shape,
+            source,
+        } => {
+            // The scene names the quantity; the message names the field that holds it.
+            let within = match &source {
+                SceneError::NotFinite { what, .. } | SceneError::NonPositive { what, .. } => {
+                    match *what {
+                        "world_from_shape" => "world_from_shape".to_owned(),
+                        "hull point" => format!("{shape}.points"),
+                        "mesh vertex" => format!("{shape}.vertices"),
+                        w => format!("{shape}.{w}"),
+                    }
+                }
+                SceneError::DegenerateHull { .. } => format!("{shape}.points"),
+                SceneError::ZeroNormal { .. } => format!("{shape}.normal"),
+                SceneError::EmptyMesh { .. }
+                | SceneError::MeshIndexOutOfRange { .. }
+                | SceneError::BadMesh { .. }
+                | SceneError::NoSuchObstacle { .. } => shape.to_owned(),
+            };
+            Error::invalid(
+                format!("{prefix}add_obstacles[{index}].{within}"),
+                source.to_string(),
+            )
+        }
+    }
+}
+
+/// A world's content as a message.
+pub fn geometry_out(w: &World) -> pb::WorldGeometry {
+    pb::WorldGeometry {
+        planes: w.planes().iter().map(plane_out).collect(),
+        obstacles: w.scene().obstacles().map(obstacle_out).collect(),
+    }
 }
 
 /// Arcs as messages.
@@ -406,7 +542,7 @@ mod tests {
             }
             let m = crate::robot::Catalogue::builtin();
             let _ = joints("q", &m.robots()[0], &v);
-            let plane_msg = pb::Plane { normal: raw.translation, offset: v[6] };
+            let plane_msg = pb::Plane { normal: raw.translation, offset: v[6], ..Default::default() };
             let _ = plane("plane", &plane_msg);
         }
     }

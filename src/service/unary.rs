@@ -437,32 +437,17 @@ pub(crate) fn positive_dt(field: &str, dt: Real) -> Result<Real, Error> {
     }
 }
 
-/// Applies an update message to `world`, validating every part first; the obstacle count is
-/// checked against `max_obstacles`.
+/// Applies an update message to `world` through the one [`WorldEdit`](crate::world::WorldEdit)
+/// every door uses; the obstacle count is checked against `max_obstacles` first, and on any
+/// error the world is unchanged.
 pub(crate) fn apply_update(
     world: &mut World,
     u: &pb::UpdateWorldRequest,
     max_obstacles: usize,
     prefix: &str,
 ) -> Result<(), Error> {
-    let planes = u
-        .planes
-        .iter()
-        .enumerate()
-        .map(|(i, p)| cv::plane(&format!("{prefix}planes[{i}]"), p))
-        .collect::<Result<Vec<_>, _>>()?;
-    let added = u
-        .add_obstacles
-        .iter()
-        .enumerate()
-        .map(|(i, o)| cv::obstacle(&format!("{prefix}add_obstacles[{i}]"), o))
-        .collect::<Result<Vec<_>, _>>()?;
-    let kept = if u.clear_obstacles {
-        0
-    } else {
-        world.scene().len()
-    };
-    let total = kept + added.len();
+    let edit = cv::world_edit(prefix, u)?;
+    let total = edit.obstacle_count_after(world);
     if total > max_obstacles {
         return Err(Error::ResourceExhausted {
             limit: "obstacles per world",
@@ -470,27 +455,7 @@ pub(crate) fn apply_update(
             requested: total,
         });
     }
-    if !u.replace_planes && !u.planes.is_empty() {
-        return Err(Error::invalid(
-            format!("{prefix}planes"),
-            "given without replace_planes = true",
-        ));
-    }
-    if u.clear_obstacles {
-        world
-            .set_obstacles(added)
-            .map_err(|e| Error::invalid(format!("{prefix}add_obstacles"), e.to_string()))?;
-    } else {
-        for (i, o) in added.into_iter().enumerate() {
-            world.add_obstacle(o).map_err(|e| {
-                Error::invalid(format!("{prefix}add_obstacles[{i}]"), e.to_string())
-            })?;
-        }
-    }
-    if u.replace_planes {
-        world.set_planes(planes);
-    }
-    Ok(())
+    edit.apply(world).map_err(|e| cv::edit_error(prefix, e))
 }
 
 fn world_info(name: &str, w: &World) -> pb::WorldInfo {
@@ -499,6 +464,7 @@ fn world_info(name: &str, w: &World) -> pb::WorldInfo {
         version: w.version(),
         planes: w.planes().len() as u32,
         obstacles: w.scene().len() as u32,
+        geometry: None,
     }
 }
 
@@ -590,8 +556,12 @@ impl pb::worlds_server::Worlds for Handlers {
         request: Request<pb::GetWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
         self.0.authorize(request.metadata(), None)?;
-        let name = &request.get_ref().world;
-        let w = self.0.world_entry(name)?.load();
-        Ok(Response::new(world_info(name, &w)))
+        let r = request.get_ref();
+        let w = self.0.world_entry(&r.world)?.load();
+        let mut info = world_info(&r.world, &w);
+        if r.include_geometry {
+            info.geometry = Some(cv::geometry_out(&w));
+        }
+        Ok(Response::new(info))
     }
 }

@@ -58,6 +58,12 @@ impl World {
         self.version += 1;
     }
 
+    /// Replaces the scene of obstacles.
+    pub fn set_scene(&mut self, scene: Scene) {
+        self.scene = scene;
+        self.version += 1;
+    }
+
     /// Adds an obstacle, returning its index.
     ///
     /// # Errors

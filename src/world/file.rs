@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::math::{Real, Vec3};
-use crate::redundancy::Plane;
 use crate::robot::config::PoseToml;
-use crate::world::{Obstacle, ObstacleShape, World};
+use crate::world::{EditError, Obstacle, ObstacleShape, PlaneSpec, World, WorldEdit};
 
 /// Why a world file could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -176,12 +175,13 @@ impl ObstacleToml {
     }
 }
 
-/// Reads a world file. Three-point planes without `safe_point` keep `default_safe_point`
-/// (world frame; pass the robot base's position) on their safe side.
+/// Reads a world file. Its planes and obstacles mean exactly what the same numbers mean through
+/// any other door ([`WorldEdit`]); a three-point plane without `safe_point` keeps the world
+/// origin on its safe side.
 ///
 /// # Errors
 /// [`WorldFileError`] naming the file, the key and the reason.
-pub fn load_world(path: &Path, default_safe_point: &Vec3) -> Result<World, WorldFileError> {
+pub fn load_world(path: &Path) -> Result<World, WorldFileError> {
     let text = std::fs::read_to_string(path).map_err(|source| WorldFileError::Io {
         file: path.to_owned(),
         source,
@@ -189,19 +189,14 @@ pub fn load_world(path: &Path, default_safe_point: &Vec3) -> Result<World, World
     let json = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("json"));
-    parse_world(&text, json, path, default_safe_point)
+    parse_world(&text, json, path)
 }
 
 /// Parses a world document (`json` selects JSON, else TOML); `file` is used in messages.
 ///
 /// # Errors
 /// [`WorldFileError::Parse`] or [`WorldFileError::Invalid`].
-pub fn parse_world(
-    text: &str,
-    json: bool,
-    file: &Path,
-    default_safe_point: &Vec3,
-) -> Result<World, WorldFileError> {
+pub fn parse_world(text: &str, json: bool, file: &Path) -> Result<World, WorldFileError> {
     let parse_err = |message: String| WorldFileError::Parse {
         file: file.to_owned(),
         message,
@@ -218,35 +213,34 @@ pub fn parse_world(
     };
     let mut planes = Vec::with_capacity(doc.plane.len());
     for (i, p) in doc.plane.into_iter().enumerate() {
-        let key = format!("plane[{i}]");
-        let plane = match (p.normal, p.offset, p.points) {
+        let spec = match (p.normal, p.offset, p.points) {
             (Some(n), Some(d), None) => {
                 if p.safe_point.is_some() {
                     return Err(invalid(
-                        key,
+                        format!("plane[{i}]"),
                         "safe_point goes with points; with normal and offset the safe side is n·x + d ≥ 0".into(),
                     ));
                 }
-                Plane::new(Vec3::from(n), d)
+                PlaneSpec::NormalOffset {
+                    normal: Vec3::from(n),
+                    offset: d,
+                }
             }
-            (None, None, Some([a, b, c])) => Plane::from_points(
-                Vec3::from(a),
-                Vec3::from(b),
-                Vec3::from(c),
-                p.safe_point.map(Vec3::from).unwrap_or(*default_safe_point),
-            ),
+            (None, None, Some(points)) => PlaneSpec::Points {
+                points: points.map(Vec3::from),
+                safe_point: p.safe_point.map(Vec3::from),
+            },
             _ => {
                 return Err(invalid(
-                    key,
+                    format!("plane[{i}]"),
                     "give either `normal` and `offset`, or `points` (three points) with an optional `safe_point`".into(),
                 ));
             }
-        }
-        .map_err(|e| invalid(format!("plane[{i}]"), e.to_string()))?;
-        planes.push(plane);
+        };
+        planes.push(spec);
     }
-    let mut world = World::new();
-    world.set_planes(planes);
+    let mut obstacles = Vec::with_capacity(doc.obstacle.len());
+    let mut keys = Vec::with_capacity(doc.obstacle.len());
     for (i, o) in doc.obstacle.into_iter().enumerate() {
         let (name, pose, shape) = o.into_parts();
         let name = name.unwrap_or_else(|| format!("obstacle{i}"));
@@ -257,11 +251,19 @@ pub fn parse_world(
                 .map_err(|(k, why)| invalid(format!("{key}.{k}"), why))?,
             None => crate::math::Pose::identity(),
         };
-        world
-            .add_obstacle(Obstacle::new(name, shape, pose))
-            .map_err(|e| invalid(key, e.to_string()))?;
+        obstacles.push(Obstacle::new(name, shape, pose));
+        keys.push(key);
     }
-    Ok(world)
+    WorldEdit::replace_all(planes, obstacles)
+        .into_world()
+        .map_err(|e| match e {
+            EditError::Plane { index, source } => {
+                invalid(format!("plane[{index}]"), source.to_string())
+            }
+            EditError::Obstacle { index, source, .. } => {
+                invalid(keys[index].clone(), source.to_string())
+            }
+        })
 }
 
 #[cfg(test)]
@@ -293,7 +295,7 @@ normal = [0.0, 0.0, 1.0]
 "#;
 
     fn parse(text: &str) -> Result<World, WorldFileError> {
-        parse_world(text, false, Path::new("world.toml"), &Vec3::zeros())
+        parse_world(text, false, Path::new("world.toml"))
     }
 
     #[test]
@@ -305,7 +307,7 @@ normal = [0.0, 0.0, 1.0]
         assert!((w.planes()[1].signed_distance(&Vec3::new(2.0, 0.0, 0.0)) + 1.0).abs() < 1e-12);
         let json = r#"{"plane": [{"normal": [0, 0, 1], "offset": 0.1}],
                        "obstacle": [{"shape": "capsule", "half_height": 0.2, "radius": 0.05}]}"#;
-        let w = parse_world(json, true, Path::new("w.json"), &Vec3::zeros()).unwrap();
+        let w = parse_world(json, true, Path::new("w.json")).unwrap();
         assert_eq!((w.planes().len(), w.scene().len()), (1, 1));
     }
 

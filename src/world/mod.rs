@@ -17,6 +17,8 @@ pub use clearance::{
 pub use scene::{Obstacle, ObstacleShape, Scene, SceneError, WorldAabb};
 pub mod environment;
 pub mod file;
+pub mod spec;
 
 pub use environment::{World, min_plane_distance, plane_in_base};
 pub use file::{WorldFileError, load_world, parse_world};
+pub use spec::{DEFAULT_SAFE_POINT, EditError, PlaneSpec, WorldEdit};

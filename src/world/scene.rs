@@ -75,6 +75,20 @@ pub enum ObstacleShape {
 }
 
 impl ObstacleShape {
+    /// The kind's key in world files and the proto (`cuboid`, `ball`, `capsule`, `cylinder`,
+    /// `convex_hull`, `tri_mesh`, `half_space`).
+    pub fn key(&self) -> &'static str {
+        match self {
+            ObstacleShape::Cuboid { .. } => "cuboid",
+            ObstacleShape::Ball { .. } => "ball",
+            ObstacleShape::Capsule { .. } => "capsule",
+            ObstacleShape::Cylinder { .. } => "cylinder",
+            ObstacleShape::ConvexHull { .. } => "convex_hull",
+            ObstacleShape::TriMesh { .. } => "tri_mesh",
+            ObstacleShape::HalfSpace { .. } => "half_space",
+        }
+    }
+
     /// A short name of the kind of shape, for messages.
     pub fn kind(&self) -> &'static str {
         match self {

@@ -1,4 +1,12 @@
 //! Shared test helpers.
+//!
+//! - [`geometry`]: independent forward kinematics, planes and capsule–obstacle distances.
+//! - [`scenes`]: random worlds as users write them, spelled for every door.
+//! - [`server`]: a served instance on an ephemeral port.
+
+pub(crate) mod geometry;
+pub(crate) mod scenes;
+pub(crate) mod server;
 
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::robot::{ArmModel, ArmSpec, DhRow, JointMap, LinkRadii, ReferenceDirection};
@@ -93,10 +101,12 @@ pub(crate) fn srs_arm() -> impl Strategy<Value = ArmModel> {
 // Seeded randomness and the independent safety check shared by `resolver` and `path`.
 // ---------------------------------------------------------------------------------------------
 
-use elbowroom::kinematics::{arm_points, forward_kinematics};
+pub(crate) use geometry::capsule_obstacle_clearance;
+use geometry::{IndependentArm, RawPlane, array, check_configuration};
+
 use elbowroom::redundancy::Plane;
 use elbowroom::robot::preset;
-use elbowroom::world::{Obstacle, ObstacleShape, World};
+use elbowroom::world::{Obstacle, World};
 use nalgebra::{Translation3, UnitQuaternion};
 
 /// A small seeded generator (SplitMix64): reproducible scenes without depending on an RNG
@@ -180,116 +190,21 @@ pub(crate) fn test_arms() -> Vec<ArmModel> {
 /// Tolerance of every "same pose" and "at least the margin" comparison, metres or radians.
 pub(crate) const TOL: Real = 1e-9;
 
-/// The points that bound the link capsules of `q` (DH), **world** frame: S, E, W, tool.
+/// The points that bound the link capsules of `q` (DH), **world** frame: S, E, W, tool, by the
+/// independent forward kinematics of [`geometry`].
 pub(crate) fn world_points(model: &ArmModel, q: &JointVector) -> [Vec3; 4] {
-    let p = arm_points(model, q);
-    let tool = (forward_kinematics(model, q) * model.flange_from_tool())
-        .translation
-        .vector;
-    let wb = model.world_from_base();
-    [p.shoulder, p.elbow, p.wrist, tool].map(|x| wb.rotation * x + wb.translation.vector)
+    IndependentArm::new(model.spec()).points(&array(q))
 }
 
-fn segment_point_distance(a: &Vec3, b: &Vec3, c: &Vec3) -> Real {
-    let ab = b - a;
-    let l2 = ab.norm_squared();
-    let t = if l2 <= 1e-24 {
-        0.0
-    } else {
-        ((c - a).dot(&ab) / l2).clamp(0.0, 1.0)
-    };
-    (a + ab * t - c).norm()
-}
-
-/// Distance between segments a0–a1 and b0–b1 by golden-section on the (convex) distance from
-/// a point of the first segment to the second.
-fn segment_segment_distance(a0: &Vec3, a1: &Vec3, b0: &Vec3, b1: &Vec3) -> Real {
-    golden_min(|t| segment_point_distance(b0, b1, &(a0 + (a1 - a0) * t)))
-}
-
-/// The minimum over t ∈ [0, 1] of a convex function, by golden-section to rounding, checking
-/// both ends too.
-fn golden_min(f: impl Fn(Real) -> Real) -> Real {
-    let g = (5.0_f64.sqrt() - 1.0) / 2.0;
-    let (mut lo, mut hi) = (0.0, 1.0);
-    let mut x1 = hi - g * (hi - lo);
-    let mut x2 = lo + g * (hi - lo);
-    let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..200 {
-        if hi - lo < 1e-15 {
-            break;
-        }
-        if f1 <= f2 {
-            hi = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = hi - g * (hi - lo);
-            f1 = f(x1);
-        } else {
-            lo = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = lo + g * (hi - lo);
-            f2 = f(x2);
-        }
-    }
-    f(0.0).min(f(1.0)).min(f1).min(f2)
-}
-
-/// Signed distance from a point (shape frame) to a box of half extents `h`: positive outside,
-/// minus the depth inside.
-fn box_signed_distance(p: &Vec3, h: &Vec3) -> Real {
-    let d = p.abs() - h;
-    let outside = d.sup(&Vec3::zeros()).norm();
-    let inside = d.max().min(0.0);
-    outside + inside
-}
-
-/// The signed clearance (metres) between a capsule (core a–b, radius r, world frame) and an
-/// obstacle, computed here from first principles (not by the library): ball, capsule and
-/// half-space in closed form, cuboid by golden-section on the convex signed distance.
-pub(crate) fn capsule_obstacle_clearance(a: &Vec3, b: &Vec3, r: Real, o: &Obstacle) -> Real {
-    let inv = o.world_from_shape.inverse();
-    let (la, lb) = (
-        inv * nalgebra::Point3::from(*a),
-        inv * nalgebra::Point3::from(*b),
-    );
-    let (la, lb) = (la.coords, lb.coords);
-    match &o.shape {
-        ObstacleShape::Ball { radius } => {
-            segment_point_distance(&la, &lb, &Vec3::zeros()) - radius - r
-        }
-        ObstacleShape::Capsule {
-            half_height,
-            radius,
-        } => {
-            let (c0, c1) = (
-                Vec3::new(0.0, 0.0, -half_height),
-                Vec3::new(0.0, 0.0, *half_height),
-            );
-            segment_segment_distance(&la, &lb, &c0, &c1) - radius - r
-        }
-        ObstacleShape::HalfSpace { normal } => {
-            let n = normal.normalize();
-            n.dot(&la).min(n.dot(&lb)) - r
-        }
-        ObstacleShape::Cuboid { half_extents } => {
-            golden_min(|t| box_signed_distance(&(la + (lb - la) * t), half_extents)) - r
-        }
-        other => panic!("no independent clearance for a {}", other.kind()),
-    }
-}
-
-/// The smallest clearance of the three link capsules of `q` against every obstacle, computed
-/// independently; `None` with no obstacles.
+/// The smallest clearance of the three link capsules of `q` (DH) against every obstacle,
+/// computed independently; `None` with no obstacles.
 pub(crate) fn independent_min_clearance(
     model: &ArmModel,
     world: &World,
     q: &JointVector,
 ) -> Option<Real> {
-    let [s, e, w, t] = world_points(model, q);
-    let r = model.link_radii();
-    let links = [(s, e, r.upper_arm), (e, w, r.forearm), (w, t, r.hand)];
+    let arm = IndependentArm::new(model.spec());
+    let links = arm.capsules(&array(q));
     world
         .scene()
         .obstacles()
@@ -301,10 +216,10 @@ pub(crate) fn independent_min_clearance(
         .reduce(Real::min)
 }
 
-/// What an `Ok` configuration must satisfy, checked without the resolver's own code paths:
-/// FK(q) is the commanded pose, q is within limits, every capsule end point is its radius plus
-/// the safety distance inside every (world-frame) plane, and the exact clearance is at least
-/// the safety distance. Returns the independent minimum clearance.
+/// What an `Ok` configuration must satisfy, checked with the independent geometry of
+/// [`geometry`]: FK(q) is the commanded pose, q is within limits, every capsule is its radius
+/// plus the safety distance inside every (world-frame) plane, and the exact clearance is at
+/// least the safety distance. `q` in DH angles. Returns the independent minimum clearance.
 pub(crate) fn check_safe(
     model: &ArmModel,
     world: &World,
@@ -312,43 +227,26 @@ pub(crate) fn check_safe(
     pose: &Pose,
     q: &JointVector,
 ) -> Result<Option<Real>, String> {
-    let (dp, dr) = pose_error(&forward_kinematics(model, q), pose);
-    if dp > TOL || dr > TOL {
-        return Err(format!("FK(q) is {dp} m, {dr} rad off the commanded pose"));
-    }
-    if !model.within_limits(q) {
-        return Err(format!("q = {q:?} is outside the joint limits"));
-    }
-    let pts = world_points(model, q);
-    let r = model.link_radii();
-    // A capsule is on the safe side iff both ends are its radius inside, so each point needs
-    // the largest radius of the capsules ending there.
-    let need = [
-        r.upper_arm,
-        r.upper_arm.max(r.forearm),
-        r.forearm.max(r.hand),
-        r.hand,
-    ];
-    let names = ["shoulder", "elbow", "wrist", "tool"];
-    for (k, plane) in world.planes().iter().enumerate() {
-        for i in 0..4 {
-            let d = plane.signed_distance(&pts[i]);
-            if d < need[i] + safety - TOL {
-                return Err(format!(
-                    "{} is {d} m from plane {k}, needs {}",
-                    names[i],
-                    need[i] + safety
-                ));
-            }
-        }
-    }
-    let c = independent_min_clearance(model, world, q);
-    if let Some(c) = c
-        && c < safety - TOL
-    {
-        return Err(format!("clearance {c} m < safety {safety} m"));
-    }
-    Ok(c)
+    let arm = IndependentArm::new(model.spec());
+    let planes: Vec<RawPlane> = world
+        .planes()
+        .iter()
+        .map(|p| RawPlane::NormalOffset {
+            n: *p.normal(),
+            d: p.offset(),
+        })
+        .collect();
+    let obstacles: Vec<Obstacle> = world.scene().obstacles().cloned().collect();
+    let q_user = array(&model.joint_map().from_dh(q));
+    check_configuration(
+        &arm,
+        &planes,
+        &obstacles,
+        safety,
+        &pose.to_homogeneous(),
+        &q_user,
+        TOL,
+    )
 }
 
 /// A world-frame plane through `point` with unit normal ±`n`, oriented so that `safe` (world)
