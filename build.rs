@@ -1,5 +1,5 @@
 //! Compiles `proto/elbowroom/v1/*.proto` with protox (pure Rust, no system `protoc`) and writes
-//! the encoded descriptor set for gRPC reflection (STACK.md §3, pitfall P3).
+//! the encoded descriptor set for gRPC reflection (tonic-prost-build's `file_descriptor_set_path` is ignored on the `compile_fds` path, so the bytes are written here).
 
 use std::{env, path::PathBuf};
 

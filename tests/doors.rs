@@ -697,9 +697,43 @@ impl Tally {
             }
             return prev.copied();
         }
+        self.check_ok(scene, step, &at, q, prev, reported_clearance)
+            .or(prev.copied())
+    }
+
+    /// Checks one waypoint of a plan: an `OK` one like a commanded configuration, its joint
+    /// speeds against the previous waypoint when that one is `OK` too; others carry nothing.
+    fn waypoint(
+        &mut self,
+        scene: &Scene,
+        step: usize,
+        outcome: &str,
+        q: &[Real],
+        prev_ok: Option<&[Real; 7]>,
+        reported_clearance: Option<Real>,
+    ) -> Option<[Real; 7]> {
+        *self.outcomes.entry(outcome.to_owned()).or_default() += 1;
+        let at = format!("{} waypoint {step} ({outcome})", scene.robot);
+        if outcome != "ok" {
+            return None;
+        }
+        self.check_ok(scene, step, &at, q, prev_ok, reported_clearance)
+    }
+
+    /// The checks of an `OK` configuration `q` (robot convention) reached from `prev` in one
+    /// step; `None` when `q` is not 7 joints.
+    fn check_ok(
+        &mut self,
+        scene: &Scene,
+        step: usize,
+        at: &str,
+        q: &[Real],
+        prev: Option<&[Real; 7]>,
+        reported_clearance: Option<Real>,
+    ) -> Option<[Real; 7]> {
         let Ok(q) = <[Real; 7]>::try_from(q) else {
             self.failures.push(format!("{at}: OK without 7 joints"));
-            return prev.copied();
+            return None;
         };
         match check_configuration(
             &scene.arm,
@@ -883,6 +917,129 @@ async fn no_ok_over_grpc_is_unsafe() {
     srv.stop().await;
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_planned_ok_is_unsafe() {
+    let cat = catalogue();
+    let srv = TestServer::start_with(catalogue(), ServiceConfig::default()).await;
+    let ch = srv.channel().await;
+    let mut rng = Rng::new(0xD00_0006);
+    let mut tally = Tally::default();
+    for case in 0..scene_count(16) {
+        let scene = random_scene(&cat, &mut rng, STEPS);
+        let name = format!("plan{case}");
+        build_through(&ch, case % 4, &name, &scene.raw).await;
+        let plan = RedundancyClient::new(ch.clone())
+            .plan_path(pb::PlanPathRequest {
+                robot: scene.robot.clone(),
+                waypoints: scene
+                    .poses
+                    .iter()
+                    .map(|t| pb::PathPoint {
+                        base_from_flange: Some(pb_pose(&matrix_pose(t))),
+                        dt: DT,
+                        preferred_alpha: None,
+                    })
+                    .collect(),
+                start: if case % 2 == 0 {
+                    scene.q0.to_vec()
+                } else {
+                    vec![]
+                },
+                world: name,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(plan.waypoints.len(), STEPS);
+        let mut prev = None;
+        for (k, w) in plan.waypoints.iter().enumerate() {
+            let clearance = w.min_clearance.as_ref().map(|m| m.value);
+            prev = tally.waypoint(
+                &scene,
+                k,
+                &outcome_name(w.outcome),
+                &w.q,
+                prev.as_ref(),
+                clearance,
+            );
+        }
+    }
+    tally.assert_sound("PlanPath");
+    srv.stop().await;
+}
+
+/// `elbowroom resolve` or `path` on a scene: its output rows after the header. The first
+/// input row is the start pose, so that the run starts where the scene does.
+fn run_cli(command: &str, scene: &Scene, dir: &Path, case: usize) -> Vec<String> {
+    let world = dir.join(format!("world{case}.toml"));
+    std::fs::write(&world, scene.raw.to_toml()).unwrap();
+    let arm = &scene.arm;
+    let mut rows = String::new();
+    let start = arm.flange_in_base(&arm.dh_angles(&scene.q0));
+    for t in std::iter::once(&start).chain(&scene.poses) {
+        let v: Vec<String> = (0..16)
+            .map(|k| format!("{:?}", t[(k / 4, k % 4)]))
+            .collect();
+        rows.push_str(&v.join(","));
+        rows.push('\n');
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
+        .args([command, "--robot", &scene.robot, "--dt", "0.01", "--config"])
+        .arg(dir.join("robots.toml"))
+        .arg("--world")
+        .arg(&world)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .and_then(|mut c| {
+            use std::io::Write as _;
+            c.stdin.take().unwrap().write_all(rows.as_bytes())?;
+            c.wait_with_output()
+        })
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("row,outcome,"));
+    lines.map(str::to_owned).collect()
+}
+
+/// The outcome, joints and clearance of a CLI output row.
+fn cli_row(line: &str) -> (String, Vec<Real>, Option<Real>) {
+    let f: Vec<&str> = line.split(',').collect();
+    let q = f[4..11].iter().filter_map(|x| x.parse().ok()).collect();
+    (f[1].to_owned(), q, f.get(11).and_then(|x| x.parse().ok()))
+}
+
+#[test]
+fn no_planned_ok_from_the_cli_is_unsafe() {
+    let cat = catalogue();
+    let dir = temp_dir("cli-path-doors");
+    std::fs::write(dir.join("robots.toml"), MOUNTED).unwrap();
+    let mut rng = Rng::new(0xD00_0007);
+    let mut tally = Tally::default();
+    for case in 0..scene_count(8) {
+        let scene = random_scene(&cat, &mut rng, STEPS);
+        let mut prev = None;
+        for (k, line) in run_cli("path", &scene, &dir, case)
+            .iter()
+            .enumerate()
+            .skip(1)
+        {
+            let (outcome, q, clearance) = cli_row(line);
+            prev = tally.waypoint(&scene, k - 1, &outcome, &q, prev.as_ref(), clearance);
+        }
+    }
+    tally.assert_sound("CLI path");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn no_ok_from_the_cli_is_unsafe() {
     let cat = catalogue();
@@ -892,60 +1049,15 @@ fn no_ok_from_the_cli_is_unsafe() {
     let mut tally = Tally::default();
     for case in 0..scene_count(12) {
         let scene = random_scene(&cat, &mut rng, STEPS);
-        let world = dir.join(format!("world{case}.toml"));
-        std::fs::write(&world, scene.raw.to_toml()).unwrap();
-        // The first row is the start pose, so the run starts where the scene does.
-        let arm = &scene.arm;
-        let mut rows = String::new();
-        let start = arm.flange_in_base(&arm.dh_angles(&scene.q0));
-        for t in std::iter::once(&start).chain(&scene.poses) {
-            let v: Vec<String> = (0..16)
-                .map(|k| format!("{:?}", t[(k / 4, k % 4)]))
-                .collect();
-            rows.push_str(&v.join(","));
-            rows.push('\n');
-        }
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
-            .args([
-                "resolve",
-                "--robot",
-                &scene.robot,
-                "--dt",
-                "0.01",
-                "--config",
-            ])
-            .arg(dir.join("robots.toml"))
-            .arg("--world")
-            .arg(&world)
-            .stdin(std::process::Stdio::piped())
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .and_then(|mut c| {
-                use std::io::Write as _;
-                c.stdin.take().unwrap().write_all(rows.as_bytes())?;
-                c.wait_with_output()
-            })
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let text = String::from_utf8(out.stdout).unwrap();
-        let mut lines = text.lines();
-        assert!(lines.next().unwrap().starts_with("row,outcome,"));
-        // Row 0 (the start pose) only seeds the run: an unseeded CLI run picks its own start.
+        // Row 0 (the start pose) only sets the start: an unseeded run picks its own.
         let mut prev: Option<[Real; 7]> = None;
-        for (k, line) in lines.enumerate() {
-            let f: Vec<&str> = line.split(',').collect();
-            let q: Vec<Real> = f[4..11].iter().filter_map(|x| x.parse().ok()).collect();
-            let clearance = f.get(11).and_then(|x| x.parse().ok());
+        for (k, line) in run_cli("resolve", &scene, &dir, case).iter().enumerate() {
+            let (outcome, q, clearance) = cli_row(line);
             if k == 0 {
                 prev = <[Real; 7]>::try_from(q.as_slice()).ok();
                 continue;
             }
-            prev = tally.reply(&scene, k - 1, f[1], &q, prev.as_ref(), clearance);
+            prev = tally.reply(&scene, k - 1, &outcome, &q, prev.as_ref(), clearance);
         }
     }
     tally.assert_sound("CLI resolve");

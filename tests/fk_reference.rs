@@ -1,5 +1,5 @@
 //! FK of the paper's arm against `tests/data/fk_reference_paper_arm.csv` (roboticstoolbox-python,
-//! cross-checked with pinocchio, ikpy and the `k` crate; see shared/data/README.md).
+//! cross-checked with pinocchio, ikpy and the `k` crate; see tests/data/README.md).
 
 use elbowroom::kinematics::forward_kinematics;
 use elbowroom::math::JointVector;

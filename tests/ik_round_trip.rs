@@ -11,6 +11,9 @@ const TOL_POSITION: f64 = 1e-9; // metres
 const TOL_ROTATION: f64 = 1e-9; // radians
 const TOL_JOINT: f64 = 1e-9; // radians
 const TOL_ALPHA: f64 = 1e-9; // radians
+/// Largest conditioning κ = 1/|sin q2 sin q4 sin q6| at which q's own branch is claimed to give
+/// back q to TOL_JOINT + 1e-15 κ.
+const KAPPA_CAP: f64 = 1e6;
 
 fn check(arm: &ArmModel, q: &JointVector) -> Result<(), TestCaseError> {
     let pose = forward_kinematics(arm, q);
@@ -46,12 +49,13 @@ fn check(arm: &ArmModel, q: &JointVector) -> Result<(), TestCaseError> {
         }
     }
     let own = sols[Branch::of(q).index() as usize];
-    if !own.singular.any() {
-        // Near (but outside SINGULAR_TOL of) a singularity the split between the coupled joints
-        // is ill-conditioned: rounding of ~1e-16 in the target grows by 1/|sin| through each
-        // decomposition (e.g. q4 from a nearly stretched arm, then q5/q7 at q6 ≈ π). Away from
-        // them this is exactly TOL_JOINT.
-        let kappa = 1.0 / (q[1].sin().abs() * q[3].sin().abs() * q[5].sin().abs());
+    // Near (but outside SINGULAR_TOL of) a singularity the split between the coupled joints is
+    // ill-conditioned: rounding of ~1e-16 in the target grows by 1/|sin| through each
+    // decomposition (q4 from a nearly stretched arm, then q5/q7 at q6 ≈ π). The README states
+    // the bound: 1e-9 + 1e-15 κ rad with κ = 1/|sin q2 sin q4 sin q6|, claimed for κ ≤ KAPPA_CAP
+    // (so never looser than 2e-9 rad); closer, only the pose is claimed exact (checked above).
+    let kappa = 1.0 / (q[1].sin().abs() * q[3].sin().abs() * q[5].sin().abs());
+    if !own.singular.any() && kappa <= KAPPA_CAP {
         let tol = TOL_JOINT + 1e-15 * kappa;
         let e = joint_error(&own.q, q);
         prop_assert!(e < tol, "own branch off by {} rad (tolerance {})", e, tol);

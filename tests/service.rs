@@ -1070,31 +1070,61 @@ async fn unary_bench_chains_resolve_calls() {
     srv.stop().await;
 }
 
-/// 16 streams on one connection sending at 1 kHz, ahead of a debug-build server: every command
-/// answered, in order. (The h2 GOAWAY "too_many_data_frames" this guards against, see
-/// `CONNECTION_WINDOW` in `src/service/mod.rs`, showed up only with the release bench-client at
-/// 32 streams × 1 kHz; this test passes with or without that fix, it is a smoke test.)
+/// 32 streams on one connection, each sending 300 commands at 1 kHz ahead of a debug-build
+/// server that cannot keep up, before reading any reply: every command is answered, in order,
+/// and the connection survives. A smoke test of pipelining on one connection: it does not
+/// reproduce the h2 GOAWAY ("too_many_data_frames") that `CONNECTION_WINDOW` in
+/// `src/service/mod.rs` prevents (it passes with h2's default window too); that one needs a
+/// release client at 32 streams × 1 kHz (`bench-client --connections 1`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn commands_buffered_ahead_of_the_sessions_do_not_kill_the_connection() {
-    use elbowroom::service::bench::run_bench;
+async fn pipelined_streams_on_one_connection_are_all_answered_in_order() {
+    const STREAMS: usize = 32;
+    const COMMANDS: u64 = 300;
     let srv = TestServer::start(Limits::default()).await;
-    let report = run_bench(&BenchSettings {
-        streams: 16,
-        connections: 1,
-        rate: 1000.0,
-        seconds: 0.04,
-        ..bench_settings(format!("http://{}", srv.addr))
-    })
-    .await
-    .unwrap();
-    assert!(report.errors.is_empty(), "{}", report.summary());
-    assert_eq!(
-        (report.sent, report.received),
-        (640, 640),
-        "{}",
-        report.summary()
-    );
-    assert_eq!((report.missing, report.out_of_order), (0, 0));
+    let ch = srv.channel().await;
+    let p0 = fk(&ch, "paper", &Q).await.base_from_flange.unwrap();
+    let mut senders = Vec::new();
+    let mut receivers = Vec::new();
+    for _ in 0..STREAMS {
+        let (tx, rx) = mpsc::channel(COMMANDS as usize + 1);
+        tx.send(pb::TeleopRequest {
+            msg: Some(pb::teleop_request::Msg::Start(start("paper", "", &Q))),
+        })
+        .await
+        .unwrap();
+        let replies = TeleopClient::new(ch.clone())
+            .teleoperate(ReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        senders.push(tx);
+        receivers.push(replies);
+    }
+    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    for k in 0..COMMANDS {
+        tick.tick().await;
+        for tx in &senders {
+            tx.send(pb::TeleopRequest {
+                msg: Some(pose_cmd(k, p0, 0.001)),
+            })
+            .await
+            .unwrap();
+        }
+    }
+    for (i, replies) in receivers.iter_mut().enumerate() {
+        for k in 0..COMMANDS {
+            let r = tokio::time::timeout(Duration::from_secs(60), replies.message())
+                .await
+                .expect("a reply within 60 s")
+                .unwrap_or_else(|e| panic!("stream {i}, reply {k}: {e}"))
+                .expect("the stream stays open");
+            match r.msg {
+                Some(pb::teleop_response::Msg::Solution(s)) => assert_eq!(s.seq, k),
+                other => panic!("stream {i}: {other:?}"),
+            }
+        }
+    }
+    drop(senders);
     srv.stop().await;
 }
 

@@ -9,7 +9,7 @@
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
 //!   changes, and reports every outcome honestly; the paper demo's rows are safe.
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
-//! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0` (issue 5).
+//! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0`.
 
 mod util;
 

@@ -30,13 +30,13 @@
 //!
 //! The ε term (ε > 0, tiny) makes P positive definite, so the optimum is unique even when all
 //! weights on δ are zero. In Clarabel's form `min ½xᵀPx + qᵀx, Ax + s = b, s ≥ 0` this is
-//! P = diag(2(w_s + w_p + ε), 2ε, 2ε) (upper triangle only, STACK.md P4) and q =
+//! P = diag(2(w_s + w_p + ε), 2ε, 2ε) (upper triangle only: Clarabel reads only that triangle, and an in-place `update_P` must match its pattern) and q =
 //! (−2 w_p δ_pref, −w_m, −w_c). The three box constraints on δ are merged into one interval.
 //!
 //! The matrix always holds a fixed number of joint-margin and clearance rows (the capacities in
 //! [`QpSettings`]); unused rows keep their place with zero coefficients and a loose finite right
 //! side, so the sparsity pattern never changes and each cycle only overwrites A, b and q in place
-//! (presolve off, structural zeros kept: STACK.md P4).
+//! (presolve off and structural zeros kept, since Clarabel refuses in-place updates after either removed a row or an entry).
 //!
 //! # The path QP ([`solve_path_qp`])
 //!
@@ -287,8 +287,8 @@ impl SolverSettings {
 
     fn to_clarabel(self) -> Result<DefaultSettings<Real>, QpError> {
         DefaultSettingsBuilder::default()
-            .verbose(false) // the default prints a banner and a table on every solve (P4)
-            .presolve_enable(false) // presolve would forbid in-place updates (P4)
+            .verbose(false) // the default prints a banner and a table on every solve
+            .presolve_enable(false) // presolve would forbid in-place updates
             .input_sparse_dropzeros(false) // unused rows are structural zeros that must stay
             .max_iter(self.max_iter)
             .tol_gap_abs(self.tol_gap_abs)
@@ -347,10 +347,7 @@ fn build_solver(
     b: &[Real],
     settings: SolverSettings,
 ) -> Result<DefaultSolver<Real>, QpError> {
-    debug_assert!(
-        p.is_triu(),
-        "clarabel takes the upper triangle of P only (P4)"
-    );
+    debug_assert!(p.is_triu(), "clarabel takes the upper triangle of P only");
     let cones = [NonnegativeConeT(b.len())];
     DefaultSolver::new(p, q, a, b, &cones, settings.to_clarabel()?).map_err(|e| QpError::Solver {
         reason: e.to_string(),

@@ -1123,10 +1123,25 @@ mod tests {
         };
         let arm = load("offset_wrist.urdf", &opts).unwrap();
         assert!((arm.offset() - offset).abs() < 1e-15);
+        // The README's figure, to the millimetre.
+        assert!((arm.residual() - 0.040).abs() < 0.0005, "{}", arm.report);
+        // And a faithful one: the worst tip error over 4096 configurations of the test's own,
+        // by the test's URDF chain product, is within 5 % of the reported worst case.
+        let robot = urdf_rs::read_file(data("offset_wrist.urdf")).unwrap();
+        let mut rng = crate::testing::Rng(0x0ff5e7);
+        let mut worst: Real = 0.0;
+        for _ in 0..4096 {
+            let q =
+                JointVector::from_fn(|_, _| rng.range(-std::f64::consts::PI, std::f64::consts::PI));
+            let want = urdf_fk(&robot, "base_link", "flange", &q);
+            let got = model_fk(&arm, &q);
+            let tip = (got.fixed_view::<3, 1>(0, 3) - want.fixed_view::<3, 1>(0, 3)).norm();
+            worst = worst.max(tip);
+        }
         assert!(
-            arm.residual() > 1e-3 && arm.residual() < 0.1,
-            "{}",
-            arm.report
+            (worst - arm.residual()).abs() <= 0.05 * arm.residual(),
+            "sampled worst {worst} m vs reported {} m",
+            arm.residual()
         );
         let report = arm.report.to_string();
         assert!(

@@ -1,4 +1,4 @@
-"""A Python gRPC client against a running `elbowroom serve` (issue 5).
+"""A Python gRPC client against a running `elbowroom serve`.
 
 Usage: python test_client.py HOST:PORT STUB_DIR
 
