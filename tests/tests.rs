@@ -4,6 +4,7 @@
 //! - `ik_round_trip`: FK∘IK on every branch, for the presets and random SRS arms (proptest).
 //! - `singularities`: the neighbourhoods of every singularity give finite, flagged answers.
 //! - `cli`: the batch command line end to end.
+//! - `conventions`: the iiwa presets' joints, limits and flange against a public description.
 //! - `doors`: a world means the same through every door (files, each RPC, a stream), and no
 //!   `OK` over gRPC or from the CLI is unsafe by geometry computed in the test.
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
@@ -14,6 +15,7 @@
 mod util;
 
 mod cli;
+mod conventions;
 mod doors;
 mod fk_reference;
 mod ik_round_trip;

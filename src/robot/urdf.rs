@@ -298,6 +298,16 @@ pub enum UrdfError {
         /// Their names, comma-separated.
         joints: String,
     },
+    /// Every chain below the base has fewer than seven revolute joints: not a 7-DOF arm.
+    #[error(
+        "no chain below `{base}` has 7 revolute joints (the longest has {most}): elbowroom resolves 7-DOF SRS arms only"
+    )]
+    TooFewJoints {
+        /// The base link.
+        base: String,
+        /// The most revolute joints on any chain below it.
+        most: usize,
+    },
     /// No tip link was given and none (or several) can be picked.
     #[error("no tip link given and {0}; name one with `tip_link`")]
     Tip(String),
@@ -525,6 +535,7 @@ impl<'a> Tree<'a> {
     fn tip_below(&self, base: &str) -> Result<String, UrdfError> {
         let mut found = Vec::new();
         let mut other = Vec::new();
+        let mut most = 0;
         for link in &self.robot.links {
             let name = link.name.as_str();
             let is_leaf = !self.robot.joints.iter().any(|j| j.parent.link == name);
@@ -536,6 +547,7 @@ impl<'a> Tree<'a> {
             };
             let joints = || path.iter().map(|&j| &self.robot.joints[j].joint_type);
             let revolute = joints().filter(|t| is_revolute(t)).count();
+            most = most.max(revolute);
             let other_kind = path
                 .iter()
                 .map(|&j| &self.robot.joints[j])
@@ -552,6 +564,11 @@ impl<'a> Tree<'a> {
         }
         match found.as_slice() {
             [one] => Ok((*one).to_owned()),
+            // No choice of tip can help an arm with fewer joints.
+            [] if most < 7 => Err(UrdfError::TooFewJoints {
+                base: base.to_owned(),
+                most,
+            }),
             [] => Err(UrdfError::Tip(format!(
                 "no leaf below `{base}` is reached through exactly 7 revolute joints (leaves: {})",
                 if other.is_empty() {
@@ -1167,6 +1184,26 @@ mod tests {
         arm_from_urdf(UrdfSource::Text(xml), options)
             .unwrap_err()
             .to_string()
+    }
+
+    #[test]
+    fn a_six_joint_arm_is_refused_without_a_useless_hint() {
+        let mut xml = String::from("<robot name=\"six\"><link name=\"l0\"/>");
+        for i in 1..=6 {
+            xml.push_str(&format!(
+                "<joint name=\"j{i}\" type=\"revolute\"><parent link=\"l{}\"/><child link=\"l{i}\"/>\
+                 <origin xyz=\"0 0 0.1\"/><axis xyz=\"0 0 1\"/>\
+                 <limit lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint><link name=\"l{i}\"/>",
+                i - 1
+            ));
+        }
+        xml.push_str("</robot>");
+        let e = err_of(&xml, &UrdfOptions::default());
+        assert!(
+            e.contains("the longest has 6") && e.contains("7-DOF"),
+            "{e}"
+        );
+        assert!(!e.contains("tip_link"), "{e}");
     }
 
     #[test]
