@@ -101,6 +101,23 @@ struct Resolved<'a> {
     min_clearance: Option<Real>,
 }
 
+/// A number as the CSV prints it: the shortest text that reads back as the same `f64`, in
+/// positional form for magnitudes in [1e-4, 1e16) and with an exponent otherwise
+/// (`3.869148943981926e-17`, not thirty-two digits of zeros), as Python's `repr` does.
+#[derive(Debug, Clone, Copy)]
+pub struct Num(pub Real);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || !a.is_finite() || (1e-4..1e16).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
 fn push_resolved(buf: &mut String, model: &ArmModel, row: usize, r: Resolved<'_>) {
     use std::fmt::Write as _;
     let Resolved {
@@ -119,7 +136,7 @@ fn push_resolved(buf: &mut String, model: &ArmModel, row: usize, r: Resolved<'_>
     }
     match alpha {
         Some(a) => {
-            let _ = write!(buf, ",{a}");
+            let _ = write!(buf, ",{}", Num(a));
         }
         None => buf.push(','),
     }
@@ -129,7 +146,7 @@ fn push_resolved(buf: &mut String, model: &ArmModel, row: usize, r: Resolved<'_>
     }
     match min_clearance {
         Some(c) => {
-            let _ = writeln!(buf, ",{c}");
+            let _ = writeln!(buf, ",{}", Num(c));
         }
         None => buf.push_str(",\n"),
     }
@@ -273,7 +290,7 @@ fn for_each_row(
 fn push_joints(out: &mut String, q: &JointVector) {
     use std::fmt::Write as _;
     for v in q.iter() {
-        let _ = write!(out, ",{v}");
+        let _ = write!(out, ",{}", Num(*v));
     }
 }
 
@@ -293,14 +310,14 @@ pub fn run_fk(model: &ArmModel, input: impl BufRead, mut out: impl Write) -> Res
         let t = forward_kinematics(model, &q).to_homogeneous();
         buf.clear();
         for (i, v) in q_user.iter().enumerate() {
-            let _ = write!(buf, "{}{v}", if i == 0 { "" } else { "," });
+            let _ = write!(buf, "{}{}", if i == 0 { "" } else { "," }, Num(*v));
         }
         for r in 0..4 {
             for c in 0..4 {
-                let _ = write!(buf, ",{}", t[(r, c)]);
+                let _ = write!(buf, ",{}", Num(t[(r, c)]));
             }
         }
-        let _ = write!(buf, ",{}", elbow_angle(model, &q));
+        let _ = write!(buf, ",{}", Num(elbow_angle(model, &q)));
         writeln!(out, "{buf}")?;
         Ok(())
     })?;
@@ -473,6 +490,26 @@ pub fn write_robots(models: &[ArmModel], mut out: impl Write) -> std::io::Result
 mod tests {
     use super::*;
     use crate::robot::preset;
+
+    #[test]
+    fn numbers_print_short_and_read_back_exactly() {
+        for (x, want) in [
+            (3.869148943981926e-17, "3.869148943981926e-17"),
+            (0.1, "0.1"),
+            (-2.5e-5, "-2.5e-5"),
+            (1e-4, "0.0001"),
+            (0.0, "0"),
+            (3.141592653589793, "3.141592653589793"),
+            (1e20, "1e20"),
+        ] {
+            assert_eq!(Num(x).to_string(), want);
+        }
+        let mut rng = crate::testing::Rng(7);
+        for _ in 0..1000 {
+            let x = rng.range(-1.0, 1.0) * 10f64.powf(rng.range(-30.0, 30.0));
+            assert_eq!(Num(x).to_string().parse::<f64>().unwrap(), x);
+        }
+    }
 
     #[test]
     fn parse_rejects_bad_fields() {

@@ -3,6 +3,12 @@
 use std::io::Write;
 use std::process::{Command, Stdio};
 
+use elbowroom::math::{Pose, Vec3};
+use elbowroom::world::{Obstacle, ObstacleShape};
+use nalgebra::{Translation3, UnitQuaternion};
+
+use crate::util::geometry::{IndependentArm, RawPlane, check_configuration};
+
 fn run(args: &[&str], stdin: &str) -> (bool, String, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_elbowroom"))
         .args(args)
@@ -211,16 +217,40 @@ fn resolve_and_path_track_the_poses_and_report_outcomes() {
         let lines: Vec<&str> = out.lines().collect();
         assert_eq!(lines[0], elbowroom::cli::RESOLVE_HEADER);
         assert_eq!(lines.len(), 21, "{out}");
-        // Every row is ok, and its joints reproduce the commanded pose through fk.
+        // Every row is ok, safe by the tests' own geometry (the floor plane and the post, the
+        // clearance column recomputed), and its joints reproduce the commanded pose through fk.
+        let arm = IndependentArm::new(elbowroom::robot::preset("iiwa14").unwrap().spec());
+        let floor = [RawPlane::NormalOffset {
+            n: Vec3::z(),
+            d: 0.0,
+        }];
+        let post = [Obstacle::new(
+            "post",
+            ObstacleShape::Capsule {
+                half_height: 0.5,
+                radius: 0.05,
+            },
+            Pose::from_parts(
+                Translation3::new(-0.8, 0.0, 0.5),
+                UnitQuaternion::identity(),
+            ),
+        )];
         let q_rows: String = lines[1..]
             .iter()
-            .map(|l| {
+            .enumerate()
+            .map(|(k, l)| {
                 let f: Vec<&str> = l.split(',').collect();
                 assert_eq!(f.len(), 12);
                 assert_eq!(f[1], "ok", "{cmd}: {l}");
+                let q: [f64; 7] = std::array::from_fn(|j| f[4 + j].parse().unwrap());
+                let pose = arm.flange_in_base(&arm.dh_angles(&qs[k]));
+                let c = check_configuration(&arm, &floor, &post, 0.02, &pose, &q, 1e-9)
+                    .unwrap_or_else(|e| panic!("{cmd} row {k}: {e}"))
+                    .unwrap();
+                let reported: f64 = f[11].parse().unwrap();
                 assert!(
-                    f[11].parse::<f64>().unwrap() >= 0.02,
-                    "{cmd}: clearance {l}"
+                    (reported - c).abs() < 1e-9,
+                    "{cmd}: clearance {reported} vs {c}"
                 );
                 f[4..11].join(",") + "\n"
             })
@@ -296,4 +326,73 @@ fn demo_writes_its_files_and_summary() {
     }
     let svg = std::fs::read_to_string(dir.join("paper.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("Elbow angle"));
+}
+
+/// The README's worked example is what the tool prints: each `$ ` command of the section's code
+/// block is run (with `elbowroom` the built binary) and its output compared line by line; a
+/// `...` line skips output lines up to the next line shown.
+#[test]
+fn the_readme_worked_example_is_what_the_tool_prints() {
+    let readme = include_str!("../README.md");
+    let section = readme
+        .split("### Worked example")
+        .nth(1)
+        .expect("the README has a worked example");
+    let block = section
+        .split("```sh\n")
+        .nth(1)
+        .and_then(|b| b.split("\n```").next())
+        .expect("a sh code block");
+    let mut lines = block.lines().peekable();
+    let mut commands = 0;
+    while let Some(line) = lines.next() {
+        let Some(cmd) = line.strip_prefix("$ ") else {
+            assert!(line.is_empty(), "output without a command: {line}");
+            continue;
+        };
+        let mut cmd = cmd.to_owned();
+        while cmd.ends_with('\\') {
+            cmd.pop();
+            cmd.push_str(lines.next().expect("a continued line").trim_start());
+        }
+        let mut shown = Vec::new();
+        while let Some(l) = lines.peek() {
+            if l.is_empty() || l.starts_with("$ ") {
+                break;
+            }
+            shown.push(lines.next().unwrap().to_owned());
+        }
+        let bin = env!("CARGO_BIN_EXE_elbowroom");
+        let out = Command::new("sh")
+            .arg("-c")
+            .arg(cmd.replace("elbowroom ", &format!("{bin} ")))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{cmd}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let printed = String::from_utf8(out.stdout).unwrap();
+        let mut printed = printed.lines();
+        let mut skipping = false;
+        for want in &shown {
+            if want == "..." {
+                skipping = true;
+                continue;
+            }
+            loop {
+                let got = printed
+                    .next()
+                    .unwrap_or_else(|| panic!("{cmd}: no line {want}"));
+                if got == want {
+                    break;
+                }
+                assert!(skipping, "{cmd}: printed\n{got}\nREADME shows\n{want}");
+            }
+            skipping = false;
+        }
+        commands += 1;
+    }
+    assert_eq!(commands, 2, "both commands of the example ran");
 }
