@@ -229,6 +229,8 @@ impl Path {
             lo: &self.lo,
             hi: &self.hi,
             rate: &self.rate,
+            gain: &[],
+            shift: &[],
         }
     }
 }

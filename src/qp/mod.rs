@@ -40,11 +40,13 @@
 //!
 //! # The path QP ([`solve_path_qp`])
 //!
-//! Variables α_0 … α_{N−1} (radians, already unwrapped by the caller):
+//! Variables α_0 … α_{N−1} (radians, already unwrapped by the caller), with the steps
+//! s_k = α_{k+1} − g_k α_k + c_k (gains g_k and shifts c_k per step; g = 1, c = 0 gives plain
+//! differences, other values a linearised change of coordinates between waypoints):
 //!
 //! ```text
-//! minimise   w_1 Σ (α_{k+1} − α_k)² + w_2 Σ (α_{k+1} − 2α_k + α_{k−1})² + w_r Σ (α_k − r_k)² + ε Σ α_k²
-//! subject to lo_k ≤ α_k ≤ hi_k,   |α_{k+1} − α_k| ≤ rate_k
+//! minimise   w_1 Σ s_k² + w_2 Σ (s_{k+1} − s_k)² + w_r Σ (α_k − r_k)² + ε Σ α_k²
+//! subject to lo_k ≤ α_k ≤ hi_k,   |s_k| ≤ rate_k
 //! ```
 //!
 //! P is pentadiagonal (its upper triangle has at most 3N nonzeros) and A has 2N + 2(N − 1) rows with

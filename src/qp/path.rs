@@ -60,8 +60,14 @@ impl PathQpSettings {
     }
 }
 
-/// One path QP over N waypoints, as plain data (radians, all angles unwrapped by the caller so
-/// that consecutive waypoints differ by less than π).
+/// One path QP over N waypoints, as plain data (radians).
+///
+/// The step from waypoint k to k + 1 is `s_k = α_{k+1} − g_k α_k + c_k` with a gain g_k and a
+/// shift c_k per step: the plain difference `α_{k+1} − α_k` when both are left empty (g = 1,
+/// c = 0), or a linearised change of coordinates between consecutive waypoints, e.g. α_k as
+/// offsets from a corridor whose own steps are c_k and whose coordinate maps into the next
+/// waypoint's with slope g_k (the path planner's continuous elbow coordinate). Smoothness and
+/// rate limits are on these steps.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PathProblem<'a> {
     /// The reference r_k (rad), e.g. the centre of the DP corridor; N entries.
@@ -70,8 +76,12 @@ pub struct PathProblem<'a> {
     pub lo: &'a [Real],
     /// Upper bounds hi_k (rad); N entries, hi_k ≥ lo_k.
     pub hi: &'a [Real],
-    /// Per-step rate limits (rad, ≥ 0): |α_{k+1} − α_k| ≤ rate_k; N − 1 entries.
+    /// Per-step rate limits (rad, ≥ 0): |s_k| ≤ rate_k; N − 1 entries.
     pub rate: &'a [Real],
+    /// Per-step gains g_k (dimensionless): N − 1 entries, or empty for g_k = 1.
+    pub gain: &'a [Real],
+    /// Per-step shifts c_k (rad): N − 1 entries, or empty for c_k = 0.
+    pub shift: &'a [Real],
 }
 
 impl PathProblem<'_> {
@@ -83,6 +93,21 @@ impl PathProblem<'_> {
     /// `true` for a path without waypoints (always rejected by [`PathProblem::validate`]).
     pub fn is_empty(&self) -> bool {
         self.reference.is_empty()
+    }
+
+    /// g_k of step k (1 when no gains are given).
+    fn gain_of(&self, k: usize) -> Real {
+        self.gain.get(k).copied().unwrap_or(1.0)
+    }
+
+    /// c_k of step k (0 when no shifts are given).
+    fn shift_of(&self, k: usize) -> Real {
+        self.shift.get(k).copied().unwrap_or(0.0)
+    }
+
+    /// The step s_k = α_{k+1} − g_k α_k + c_k of `alpha` (N entries), k < N − 1.
+    pub fn step(&self, alpha: &[Real], k: usize) -> Real {
+        alpha[k + 1] - self.gain_of(k) * alpha[k] + self.shift_of(k)
     }
 
     /// Checks lengths, finiteness, lo ≤ hi and rate ≥ 0.
@@ -110,11 +135,22 @@ impl PathProblem<'_> {
                 });
             }
         }
+        for (field, v) in [("gain", self.gain), ("shift", self.shift)] {
+            if !v.is_empty() && v.len() != n - 1 {
+                return Err(QpError::LengthMismatch {
+                    field,
+                    expected: n - 1,
+                    given: v.len(),
+                });
+            }
+        }
         for (name, v) in [
             ("reference", self.reference),
             ("lo", self.lo),
             ("hi", self.hi),
             ("rate", self.rate),
+            ("gain", self.gain),
+            ("shift", self.shift),
         ] {
             if let Some(k) = v.iter().position(|x| !x.is_finite()) {
                 return Err(QpError::NotFinite {
@@ -144,11 +180,11 @@ impl PathProblem<'_> {
     pub fn objective(&self, settings: &PathQpSettings, alpha: &[Real]) -> Real {
         debug_assert_eq!(alpha.len(), self.len());
         let s = settings;
-        let first: Real = alpha.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum();
-        let second: Real = alpha
-            .windows(3)
-            .map(|w| (w[2] - 2.0 * w[1] + w[0]).powi(2))
-            .sum();
+        let steps: Vec<Real> = (0..alpha.len().saturating_sub(1))
+            .map(|k| self.step(alpha, k))
+            .collect();
+        let first: Real = steps.iter().map(|d| d * d).sum();
+        let second: Real = steps.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum();
         let track: Real = alpha
             .iter()
             .zip(self.reference)
@@ -173,28 +209,58 @@ pub struct PathSolution {
     pub status: QpStatus,
 }
 
-/// The upper triangle of P for the path QP, in CSC: column j holds rows j−2, j−1, j.
-fn path_p_matrix(s: &PathQpSettings, n: usize) -> CscMatrix<Real> {
-    // H = w_1 D1ᵀD1 + w_2 D2ᵀD2 + (w_r + ε) I as three bands; P = 2H.
-    let mut diag = vec![s.w_ref + s.regularisation; n];
-    let mut off1 = vec![0.0; n.saturating_sub(1)]; // H[k][k+1]
-    let mut off2 = vec![0.0; n.saturating_sub(2)]; // H[k][k+2]
+/// H = ½P as three bands (diagonal, first and second super-diagonal) and the linear term q,
+/// accumulated from the squared affine rows of the objective.
+struct Bands {
+    diag: Vec<Real>,
+    off1: Vec<Real>,
+    off2: Vec<Real>,
+    q: Vec<Real>,
+}
+
+impl Bands {
+    /// Adds `w (Σ_i a_i α_{first+i} + c)²` for up to three consecutive coefficients `a`.
+    fn add(&mut self, w: Real, first: usize, a: &[Real], c: Real) {
+        for (i, ai) in a.iter().enumerate() {
+            self.q[first + i] += 2.0 * w * c * ai;
+            self.diag[first + i] += w * ai * ai;
+            for (j, aj) in a.iter().enumerate().skip(i + 1) {
+                let band = if j - i == 1 {
+                    &mut self.off1
+                } else {
+                    &mut self.off2
+                };
+                band[first + i] += w * ai * aj;
+            }
+        }
+    }
+}
+
+/// The upper triangle of P for the path QP, in CSC (column j holds rows j−2, j−1, j), and q.
+fn path_objective(s: &PathQpSettings, p: &PathProblem<'_>) -> (CscMatrix<Real>, Vec<Real>) {
+    let n = p.len();
+    // H = w_1 Σ (step rows)ᵀ(step rows) + w_2 Σ (difference of step rows)ᵀ(…) + (w_r + ε) I;
+    // P = 2H and q = 2 Σ w c a − 2 w_r r.
+    let mut h = Bands {
+        diag: vec![s.w_ref + s.regularisation; n],
+        off1: vec![0.0; n.saturating_sub(1)],
+        off2: vec![0.0; n.saturating_sub(2)],
+        q: p.reference.iter().map(|r| -2.0 * s.w_ref * r).collect(),
+    };
     for k in 0..n.saturating_sub(1) {
-        // (α_{k+1} − α_k)²
-        diag[k] += s.w_first;
-        diag[k + 1] += s.w_first;
-        off1[k] -= s.w_first;
+        // s_k = α_{k+1} − g_k α_k + c_k
+        h.add(s.w_first, k, &[-p.gain_of(k), 1.0], p.shift_of(k));
     }
-    for k in 1..n.saturating_sub(1) {
-        // (α_{k−1} − 2α_k + α_{k+1})², coefficients (1, −2, 1)
-        diag[k - 1] += s.w_second;
-        diag[k] += 4.0 * s.w_second;
-        diag[k + 1] += s.w_second;
-        off1[k - 1] -= 2.0 * s.w_second;
-        off1[k] -= 2.0 * s.w_second;
-        off2[k - 1] += s.w_second;
+    for k in 0..n.saturating_sub(2) {
+        // s_{k+1} − s_k = α_{k+2} − (g_{k+1} + 1) α_{k+1} + g_k α_k + c_{k+1} − c_k
+        h.add(
+            s.w_second,
+            k,
+            &[p.gain_of(k), -(p.gain_of(k + 1) + 1.0), 1.0],
+            p.shift_of(k + 1) - p.shift_of(k),
+        );
     }
-    let nnz = n + off1.len() + off2.len();
+    let nnz = n + h.off1.len() + h.off2.len();
     let mut colptr = Vec::with_capacity(n + 1);
     let mut rowval = Vec::with_capacity(nnz);
     let mut nzval = Vec::with_capacity(nnz);
@@ -202,21 +268,21 @@ fn path_p_matrix(s: &PathQpSettings, n: usize) -> CscMatrix<Real> {
         colptr.push(rowval.len());
         if j >= 2 {
             rowval.push(j - 2);
-            nzval.push(2.0 * off2[j - 2]);
+            nzval.push(2.0 * h.off2[j - 2]);
         }
         if j >= 1 {
             rowval.push(j - 1);
-            nzval.push(2.0 * off1[j - 1]);
+            nzval.push(2.0 * h.off1[j - 1]);
         }
         rowval.push(j);
-        nzval.push(2.0 * diag[j]);
+        nzval.push(2.0 * h.diag[j]);
     }
     colptr.push(rowval.len());
-    CscMatrix::new(n, n, colptr, rowval, nzval)
+    (CscMatrix::new(n, n, colptr, rowval, nzval), h.q)
 }
 
 /// A and b for the path QP. Rows: α_k ≤ hi_k (k), −α_k ≤ −lo_k (N + k),
-/// α_{k+1} − α_k ≤ rate_k (2N + k), α_k − α_{k+1} ≤ rate_k (3N − 1 + k).
+/// α_{k+1} − g_k α_k ≤ rate_k − c_k (2N + k), g_k α_k − α_{k+1} ≤ rate_k + c_k (3N − 1 + k).
 fn path_constraints(p: &PathProblem<'_>) -> (CscMatrix<Real>, Vec<Real>) {
     let n = p.len();
     let steps = n - 1;
@@ -233,40 +299,45 @@ fn path_constraints(p: &PathProblem<'_>) -> (CscMatrix<Real>, Vec<Real>) {
         rowval.push(n + j);
         nzval.push(-1.0);
         if j >= 1 {
-            rowval.push(up + j - 1); // α_j − α_{j−1} ≤ rate_{j−1}
+            rowval.push(up + j - 1); // α_j − g α_{j−1} ≤ rate_{j−1} − c_{j−1}
             nzval.push(1.0);
         }
         if j < steps {
-            rowval.push(up + j); // α_{j+1} − α_j ≤ rate_j
-            nzval.push(-1.0);
+            rowval.push(up + j); // α_{j+1} − g_j α_j ≤ rate_j − c_j
+            nzval.push(-p.gain_of(j));
         }
         if j >= 1 {
-            rowval.push(down + j - 1); // α_{j−1} − α_j ≤ rate_{j−1}
+            rowval.push(down + j - 1); // g α_{j−1} − α_j ≤ rate_{j−1} + c_{j−1}
             nzval.push(-1.0);
         }
         if j < steps {
-            rowval.push(down + j); // α_j − α_{j+1} ≤ rate_j
-            nzval.push(1.0);
+            rowval.push(down + j); // g_j α_j − α_{j+1} ≤ rate_j + c_j
+            nzval.push(p.gain_of(j));
         }
     }
     colptr.push(rowval.len());
     let mut b = Vec::with_capacity(m);
     b.extend_from_slice(p.hi);
     b.extend(p.lo.iter().map(|&l| -l));
-    b.extend_from_slice(p.rate);
-    b.extend_from_slice(p.rate);
+    b.extend((0..steps).map(|k| p.rate[k] - p.shift_of(k)));
+    b.extend((0..steps).map(|k| p.rate[k] + p.shift_of(k)));
     (CscMatrix::new(m, n, colptr, rowval, nzval), b)
 }
 
 /// Solves the path QP: the smoothest elbow-angle profile within the per-waypoint bounds and the
 /// per-step rate limits, pulled towards the reference.
 ///
+/// The bounds and rate rows hold to the interior-point tolerance (`settings.solver`), not
+/// exactly; a caller that needs a strict bound tightens what it passes by a margin.
+///
 /// # Examples
 /// ```
 /// use elbowroom::qp::{solve_path_qp, PathProblem, PathQpSettings, QpStatus};
 /// let reference = [0.0, 1.0, 0.0, 1.0];
 /// let (lo, hi, rate) = ([-1.0; 4], [0.5; 4], [0.3; 3]);
-/// let problem = PathProblem { reference: &reference, lo: &lo, hi: &hi, rate: &rate };
+/// let problem = PathProblem {
+///     reference: &reference, lo: &lo, hi: &hi, rate: &rate, gain: &[], shift: &[],
+/// };
 /// let sol = solve_path_qp(&PathQpSettings::default(), &problem).unwrap();
 /// assert_eq!(sol.status, QpStatus::Solved);
 /// assert!(sol.alpha.windows(2).all(|w| (w[1] - w[0]).abs() <= 0.3 + 1e-7));
@@ -281,12 +352,7 @@ pub fn solve_path_qp(
 ) -> Result<PathSolution, QpError> {
     settings.validate()?;
     problem.validate(settings)?;
-    let p = path_p_matrix(settings, problem.len());
-    let q: Vec<Real> = problem
-        .reference
-        .iter()
-        .map(|r| -2.0 * settings.w_ref * r)
-        .collect();
+    let (p, q) = path_objective(settings, problem);
     let (a, b) = path_constraints(problem);
     let mut solver = build_solver(&p, &q, &a, &b, settings.solver)?;
     solver.solve();
@@ -331,15 +397,25 @@ mod tests {
         lo: Vec<Real>,
         hi: Vec<Real>,
         rate: Vec<Real>,
+        gain: Vec<Real>,
+        shift: Vec<Real>,
     }
 
     impl OwnedPath {
+        /// Step k of `alpha` under this problem's gains and shifts (before the rates exist).
+        fn view_steps(&self, alpha: &[Real], k: usize) -> Real {
+            let g = self.gain.get(k).copied().unwrap_or(1.0);
+            alpha[k + 1] - g * alpha[k] + self.shift.get(k).copied().unwrap_or(0.0)
+        }
+
         fn view(&self) -> PathProblem<'_> {
             PathProblem {
                 reference: &self.reference,
                 lo: &self.lo,
                 hi: &self.hi,
                 rate: &self.rate,
+                gain: &self.gain,
+                shift: &self.shift,
             }
         }
     }
@@ -350,15 +426,17 @@ mod tests {
         for ((a, lo), hi) in alpha.iter().zip(p.lo).zip(p.hi) {
             v = v.max(lo - a).max(a - hi);
         }
-        for (w, rate) in alpha.windows(2).zip(p.rate) {
-            v = v.max((w[1] - w[0]).abs() - rate);
+        for (k, rate) in p.rate.iter().enumerate() {
+            v = v.max(p.step(alpha, k).abs() - rate);
         }
         v
     }
 
     /// A random path with a known feasible base path; the reference jumps, so the bounds and
-    /// rate limits are active. Returns the problem and the base path.
-    fn random_path(rng: &mut StdRng, n: usize) -> (OwnedPath, Vec<Real>) {
+    /// rate limits are active. With `coupled`, random gains in [0.8, 1.2] and shifts in
+    /// [−0.05, 0.05] per step (the rates are then set from the base path's own steps). Returns
+    /// the problem and the base path.
+    fn random_path(rng: &mut StdRng, n: usize, coupled: bool) -> (OwnedPath, Vec<Real>) {
         let mut base: Vec<Real> = Vec::with_capacity(n);
         let mut a: Real = rng.random_range(-1.0..1.0);
         for _ in 0..n {
@@ -380,19 +458,25 @@ mod tests {
             .iter()
             .map(|b| b + rng.random_range(0.0..0.3))
             .collect();
-        let rate = base
-            .windows(2)
-            .map(|w| (w[1] - w[0]).abs() + rng.random_range(0.0..0.02))
+        let (gain, shift): (Vec<Real>, Vec<Real>) = if coupled {
+            (0..n.saturating_sub(1))
+                .map(|_| (rng.random_range(0.8..1.2), rng.random_range(-0.05..0.05)))
+                .unzip()
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let mut owned = OwnedPath {
+            reference,
+            lo,
+            hi,
+            rate: Vec::new(),
+            gain,
+            shift,
+        };
+        owned.rate = (0..n.saturating_sub(1))
+            .map(|k| owned.view_steps(&base, k).abs() + rng.random_range(0.0..0.02))
             .collect();
-        (
-            OwnedPath {
-                reference,
-                lo,
-                hi,
-                rate,
-            },
-            base,
-        )
+        (owned, base)
     }
 
     fn lerp(a: &[Real], b: &[Real], t: Real) -> Vec<Real> {
@@ -403,9 +487,12 @@ mod tests {
     fn path_random_problems_are_feasible_and_locally_optimal() {
         let mut rng = StdRng::seed_from_u64(0x9a7);
         let s = PathQpSettings::default();
-        for &n in &[1, 2, 3, 5, 20, 200] {
+        for (&n, coupled) in [1, 2, 3, 5, 20, 200]
+            .iter()
+            .flat_map(|n| [(n, false), (n, true)])
+        {
             for _ in 0..6 {
-                let (owned, base) = random_path(&mut rng, n);
+                let (owned, base) = random_path(&mut rng, n, coupled);
                 let p = owned.view();
                 let sol = solve_path_qp(&s, &p).unwrap();
                 assert!(sol.status.has_solution(), "n = {n}: {:?}", sol.status);
@@ -424,15 +511,18 @@ mod tests {
                 if path_violation(&p, &clamped) == 0.0 {
                     anchors.push(clamped);
                 }
-                // Shifts of the base path by a constant keep the rate rows and stay in bounds.
+                // Shifts of the base path by a constant keep the plain rate rows and stay in
+                // bounds (with gains ≠ 1 they would not).
                 let up = (0..n)
                     .map(|k| p.hi[k] - base[k])
                     .fold(Real::INFINITY, Real::min);
                 let down = (0..n)
                     .map(|k| base[k] - p.lo[k])
                     .fold(Real::INFINITY, Real::min);
-                anchors.push(base.iter().map(|b| b + up).collect());
-                anchors.push(base.iter().map(|b| b - down).collect());
+                if !coupled {
+                    anchors.push(base.iter().map(|b| b + up).collect());
+                    anchors.push(base.iter().map(|b| b - down).collect());
+                }
                 for anchor in &anchors {
                     assert!(path_violation(&p, anchor) <= 1e-12);
                     assert!(
@@ -488,6 +578,8 @@ mod tests {
             lo: &lo,
             hi: &hi,
             rate: &rate,
+            gain: &[],
+            shift: &[],
         };
         let sol = solve_path_qp(&s, &p).unwrap();
         assert_eq!(sol.status, QpStatus::Solved);
@@ -536,11 +628,77 @@ mod tests {
             lo: &lo,
             hi: &hi,
             rate: &rate,
+            gain: &[],
+            shift: &[],
         };
         let sol = solve_path_qp(&s, &p).unwrap();
         assert_eq!(sol.status, QpStatus::Solved);
         for (a, e) in sol.alpha.iter().zip(expected.iter()) {
             assert!((a - e).abs() <= SOLVER_TOL, "{a} vs {e}");
+        }
+    }
+
+    #[test]
+    fn path_gains_and_shifts_match_dense_normal_equations() {
+        // No constraint active: with steps s = Mα + c (M[k][k] = −g_k, M[k][k+1] = 1) and their
+        // differences T s, α* solves (w_1 MᵀM + w_2 (TM)ᵀTM + (w_r + ε) I) α
+        // = w_r r − w_1 Mᵀc − w_2 (TM)ᵀ T c, built densely here from the definition.
+        let s = PathQpSettings {
+            w_first: 0.7,
+            w_second: 5.0,
+            w_ref: 0.3,
+            ..PathQpSettings::default()
+        };
+        let n = 40;
+        let mut rng = StdRng::seed_from_u64(5);
+        let reference: Vec<Real> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let gain: Vec<Real> = (0..n - 1).map(|_| rng.random_range(0.5..1.5)).collect();
+        let shift: Vec<Real> = (0..n - 1).map(|_| rng.random_range(-0.3..0.3)).collect();
+        let m = nalgebra::DMatrix::from_fn(n - 1, n, |i, j| {
+            if j == i + 1 {
+                1.0
+            } else if j == i {
+                -gain[i]
+            } else {
+                0.0
+            }
+        });
+        let t = nalgebra::DMatrix::from_fn(n - 2, n - 1, |i, j| {
+            if j == i + 1 {
+                1.0
+            } else if j == i {
+                -1.0
+            } else {
+                0.0
+            }
+        });
+        let c = nalgebra::DVector::from_column_slice(&shift);
+        let tm = &t * &m;
+        let h = m.transpose() * &m * s.w_first
+            + tm.transpose() * &tm * s.w_second
+            + nalgebra::DMatrix::<Real>::identity(n, n) * (s.w_ref + s.regularisation);
+        let rhs = nalgebra::DVector::from_column_slice(&reference) * s.w_ref
+            - m.transpose() * &c * s.w_first
+            - tm.transpose() * (&t * &c) * s.w_second;
+        let expected = h.lu().solve(&rhs).expect("H is positive definite");
+        let (lo, hi, rate) = (vec![-10.0; n], vec![10.0; n], vec![10.0; n - 1]);
+        let p = PathProblem {
+            reference: &reference,
+            lo: &lo,
+            hi: &hi,
+            rate: &rate,
+            gain: &gain,
+            shift: &shift,
+        };
+        let sol = solve_path_qp(&s, &p).unwrap();
+        assert_eq!(sol.status, QpStatus::Solved);
+        for (a, e) in sol.alpha.iter().zip(expected.iter()) {
+            assert!((a - e).abs() <= SOLVER_TOL, "{a} vs {e}");
+        }
+        let alpha = nalgebra::DVector::from_column_slice(&sol.alpha);
+        let steps = &m * &alpha + &c;
+        for k in 0..n - 1 {
+            assert!((p.step(&sol.alpha, k) - steps[k]).abs() <= 1e-12);
         }
     }
 
@@ -555,6 +713,8 @@ mod tests {
             lo: &lo,
             hi: &hi,
             rate: &rate,
+            gain: &[],
+            shift: &[],
         };
         let sol = solve_path_qp(&s, &p).unwrap();
         assert!(sol.status.is_infeasible(), "{:?}", sol.status);
@@ -571,6 +731,8 @@ mod tests {
             lo: &lo,
             hi: &hi,
             rate: &rate,
+            gain: &[],
+            shift: &[],
         };
         assert!(solve_path_qp(&s, &ok).is_ok());
         let nan = [0.0, Real::NAN, 0.2];
@@ -584,6 +746,8 @@ mod tests {
                     lo: &[],
                     hi: &[],
                     rate: &[],
+                    gain: &[],
+                    shift: &[],
                 },
                 "waypoint",
             ),
@@ -598,6 +762,14 @@ mod tests {
             (PathProblem { rate: &neg, ..ok }, "negative"),
             (PathProblem { rate: &short, ..ok }, "entries"),
             (PathProblem { hi: &rate, ..ok }, "entries"),
+            (PathProblem { gain: &short, ..ok }, "entries"),
+            (
+                PathProblem {
+                    shift: &[0.0, Real::INFINITY],
+                    ..ok
+                },
+                "not finite",
+            ),
         ];
         for (p, msg) in cases {
             let e = solve_path_qp(&s, &p).unwrap_err();
@@ -616,7 +788,7 @@ mod tests {
     #[test]
     fn path_ten_thousand_waypoints() {
         let mut rng = StdRng::seed_from_u64(10_000);
-        let (owned, base) = random_path(&mut rng, 10_000);
+        let (owned, base) = random_path(&mut rng, 10_000, true);
         let p = owned.view();
         let s = PathQpSettings::default();
         let sol = solve_path_qp(&s, &p).unwrap();
@@ -632,6 +804,7 @@ mod tests {
         #[test]
         fn path_never_panics(
             values in prop::collection::vec((any_real(), any_real(), any_real(), any_real()), 0..12),
+            coupling in prop::collection::vec((any_real(), any_real()), 0..12),
             drop_one in any::<bool>(),
         ) {
             let reference: Vec<Real> = values.iter().map(|v| v.0).collect();
@@ -641,7 +814,11 @@ mod tests {
             if drop_one {
                 rate.pop();
             }
-            let p = PathProblem { reference: &reference, lo: &lo, hi: &hi, rate: &rate };
+            let gain: Vec<Real> = coupling.iter().map(|v| v.0).collect();
+            let shift: Vec<Real> = coupling.iter().map(|v| v.1).collect();
+            let p = PathProblem {
+                reference: &reference, lo: &lo, hi: &hi, rate: &rate, gain: &gain, shift: &shift,
+            };
             if let Ok(sol) = solve_path_qp(&PathQpSettings::default(), &p) {
                 prop_assert_eq!(sol.status.has_solution(), sol.alpha.len() == p.len());
             }

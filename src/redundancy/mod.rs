@@ -3,10 +3,13 @@
 //! - [`arcs`]: [`ArcSet`], closed sets of arcs on the circle of elbow angles.
 //! - [`planes`]: safe-side half-spaces and the elbow arcs that keep the links on their safe side.
 //! - [`joint_limits`]: the exact elbow arcs inside the joint limits, per IK branch.
+//! - `continuity`: the continuous elbow coordinate between consecutive poses (the previous
+//!   elbow projected onto the new circle) and the elbow displacement a step allows.
 //! - [`path`]: whole-path planning: a DP corridor, one sparse QP, per-waypoint outcomes.
 //! - [`resolver`]: the online resolver: arc choice, the QP, the independent check.
 
 pub mod arcs;
+mod continuity;
 pub mod joint_limits;
 pub mod path;
 pub mod planes;

@@ -1,11 +1,24 @@
 //! Whole-path planning (DESIGN §3 "Paths"): for a sequence of poses, the safe set per waypoint,
 //! a dynamic programme over sampled elbow angles for one feasible corridor, one sparse Clarabel
 //! QP over every `α_k` (first and second differences), then IK and the same independent check as
-//! the online resolver, waypoint by waypoint.
+//! the online resolver, waypoint by waypoint, and against the previous waypoint.
+//!
+//! **The continuous coordinate.** α_E of each waypoint is measured from its own reference
+//! direction, which flips by up to π within one step where the wrist passes the reference's
+//! singular set. Rates, smoothness and the corridor are therefore all measured on the step from
+//! the previous waypoint's elbow projected onto the next circle (the online resolver's
+//! continuity angle, see `continuity`): the step from α_{k−1} to α_k is
+//! `α_k − T_k(α_{k−1})`, with T_k that projection. Each waypoint's samples are laid out from its
+//! own origin `φ_k = T_k(φ_{k−1})`, so sample j of one waypoint maps onto (or next to) sample j
+//! of the next even where the reference flips. The QP works on offsets x_k from the DP corridor
+//! α̂_k, with T_k linearised at α̂_{k−1}: step `x_k − g_k x_{k−1} + c_k`, where
+//! `c_k = α̂_k − T_k(α̂_{k−1})` is the corridor's own step and g_k = T_k′(α̂_{k−1}). The reported
+//! α_E of every waypoint stays in the robot's reference.
 
 use crate::kinematics::{Branch, IkTarget};
 use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
 use crate::qp::{PathProblem, PathQpSettings, QpStatus, solve_path_qp};
+use crate::redundancy::continuity::{Transfer, elbow_step_bound};
 use crate::redundancy::joint_limits::joint_limit_arcs;
 use crate::redundancy::resolver::{
     ARC_INSET, MinClearance, Outcome, ResolveError, ResolverSettings, min_link_clearance,
@@ -35,12 +48,17 @@ impl Default for PathSettings {
 /// One waypoint of a plan.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Waypoint {
-    /// Why: `Ok`, or what stops this waypoint.
+    /// Why: `Ok`, or what stops this waypoint. A waypoint whose configuration is safe on its own
+    /// but is reached from the previous waypoint's faster than the limits allow is
+    /// `VelocityLimited` (a joint over its speed limit during dt) or `RateLimited` (the elbow
+    /// turns about the shoulder–wrist axis by more than `alpha_rate`·dt, measured on the
+    /// continuous coordinate, or moves further than that and the wrist's motion allow, or the
+    /// corridor restarts here), never `Ok`.
     pub outcome: Outcome,
     /// The configuration (DH angles) when one is safe: for `Ok` and for `VelocityLimited` /
     /// `RateLimited` (safe, but reached too fast from the previous waypoint); `None` otherwise.
     pub q: Option<JointVector>,
-    /// Its elbow angle, radians.
+    /// Its elbow angle α_E in the robot's reference, radians in (−π, π].
     pub alpha: Option<Real>,
     /// Its smallest link–obstacle clearance.
     pub min_clearance: Option<MinClearance>,
@@ -65,6 +83,23 @@ const NONE: u32 = u32::MAX;
 /// Waypoints probed when choosing the path's branch.
 const BRANCH_PROBES: usize = 32;
 
+/// How much of each step's α-rate budget `alpha_rate·dt` the corridor and the QP leave unused
+/// (radians, at most 1 % of the budget): the QP meets its rows only to the interior-point
+/// tolerance and its T_k is linearised, while the check after it is exact.
+const RATE_MARGIN: Real = 1e-7;
+
+/// Rounds of re-solving the QP with the waypoints that failed the check pinned to the corridor
+/// before the corridor itself (checked sample by sample) is taken for the whole segment.
+const PIN_ROUNDS: usize = 3;
+
+/// Rounding allowance on the elbow-displacement check (metres).
+const DISPLACEMENT_TOL: Real = 1e-9;
+
+/// The α-rate budget the corridor and the QP plan with, radians.
+fn planning_budget(rate: Real) -> Real {
+    (rate - RATE_MARGIN.min(0.01 * rate)).max(0.0)
+}
+
 struct Prepared {
     target: Option<IkTarget>,
     tool: Vec3,
@@ -77,7 +112,10 @@ struct Prepared {
 ///
 /// `start`, if given, fixes the branch (and the first waypoint's continuity is not enforced
 /// against it). Waypoints that cannot be made safe get their outcome and no configuration; the
-/// corridor restarts after them.
+/// corridor restarts after them. Every configuration is checked on its own (joint limits, exact
+/// clearance) and against the previous waypoint's (joint speeds over dt, the α rate on the
+/// continuous coordinate, the elbow displacement the wrist's motion allows); see
+/// [`Waypoint::outcome`].
 ///
 /// # Errors
 /// [`ResolveError`] for invalid settings or a non-finite pose or `dt`.
@@ -195,17 +233,42 @@ pub fn plan_path(
         })
         .collect();
 
-    // 3. Feasible samples.
+    // 3. The continuity map between consecutive reachable waypoints, and each waypoint's sample
+    // origin carried along it (so the grid turns with the reference direction).
+    let transfers: Vec<Option<Transfer>> = (0..n)
+        .map(|i| {
+            match (
+                i.checked_sub(1).map(|h| &prepared[h].target),
+                &prepared[i].target,
+            ) {
+                (Some(Some(a)), Some(b)) => Some(Transfer::between(&a.circle, &b.circle)),
+                _ => None,
+            }
+        })
+        .collect();
+    let mut origin = vec![-PI; n];
+    for i in 1..n {
+        if let Some(t) = &transfers[i] {
+            origin[i] = t.angle_or_same(origin[i - 1]);
+        }
+    }
     let k = path.samples;
     let step = 2.0 * PI / k as Real;
-    let grid = |j: usize| -PI + step * j as Real;
+    // origin ∈ (−π, π] and step·j ∈ [0, 2π), so one turn back wraps it.
+    let grid = |i: usize, j: usize| {
+        let x = origin[i] + step * j as Real;
+        if x > PI { x - 2.0 * PI } else { x }
+    };
+    let rate_of = |i: usize| settings.alpha_rate * commands[i].1;
+
+    // 4. Feasible samples.
     let mut feasible = vec![false; n * k];
     for i in 0..n {
         let (Some(s), Some(t)) = (&safe[i], &prepared[i].target) else {
             continue;
         };
         for j in 0..k {
-            let a = grid(j);
+            let a = grid(i, j);
             if s.contains(a)
                 && min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
                     .is_none_or(|c| c.value >= d_min)
@@ -215,63 +278,83 @@ pub fn plan_path(
         }
     }
 
-    // 4. Dynamic programme, segment by segment: minimise Σ Δα² under |Δα| ≤ rate.
+    // 5. Dynamic programme, segment by segment: minimise Σ step² under |step| ≤ budget, each
+    // step from a sample's continuity angle on the next circle to a sample there.
     let mut cost = vec![Real::INFINITY; n * k];
     let mut pred = vec![NONE; n * k];
     let mut segment_start = vec![false; n];
+    let table: Vec<(Real, Real)> = (0..k).map(|j| (step * j as Real).sin_cos()).collect();
+    let mut mapped = Vec::with_capacity(k);
     for i in 0..n {
-        let row = &feasible[i * k..(i + 1) * k];
-        if !row.iter().any(|f| *f) {
+        if !feasible[i * k..(i + 1) * k].iter().any(|f| *f) {
             continue;
         }
-        let rate = settings.alpha_rate * commands[i].1;
         let linked = i > 0 && cost[(i - 1) * k..i * k].iter().any(|c| c.is_finite());
-        let window = if linked {
-            ((rate / step).floor() as usize).min(k / 2)
-        } else {
-            0
-        };
         let mut any = false;
-        for j in 0..k {
-            if !row[j] {
-                continue;
-            }
-            if !linked {
-                cost[i * k + j] = 0.0;
-                any = true;
-                continue;
-            }
-            let mut best = (Real::INFINITY, NONE);
-            for w in 0..=window {
-                for jj in [(j + k - w) % k, (j + w) % k] {
-                    let c = cost[(i - 1) * k + jj];
-                    if c.is_finite() {
-                        let d = step * w as Real;
-                        let total = c + d * d;
-                        if total < best.0 {
-                            best = (total, jj as u32);
-                        }
+        if let (true, Some(t)) = (linked, &transfers[i]) {
+            let budget = planning_budget(rate_of(i));
+            // The samples within the budget of a continuity angle u (a position along this
+            // row's grid) are those with |step·j − u| ≤ budget; all of them once the budget
+            // spans the circle.
+            let (ki, w) = (k as isize, budget / step);
+            let every = 2.0 * w + 1.0 >= k as Real;
+            t.grid_angles(origin[i - 1], &table, &mut mapped);
+            for (jj, &ac) in mapped.iter().enumerate() {
+                let c0 = cost[(i - 1) * k + jj];
+                if !c0.is_finite() {
+                    continue;
+                }
+                let u = angle_diff(ac, origin[i]);
+                let u = if u < 0.0 { u + 2.0 * PI } else { u };
+                let range = if every {
+                    0..=ki - 1
+                } else {
+                    ((u / step - w).ceil() as isize)..=((u / step + w).floor() as isize)
+                };
+                for jr in range {
+                    // u/step ∈ [0, k] and w < k/2: at most one turn either way (and no
+                    // integer division in this loop).
+                    let j = if jr < 0 {
+                        jr + ki
+                    } else if jr >= ki {
+                        jr - ki
+                    } else {
+                        jr
+                    } as usize;
+                    if !feasible[i * k + j] {
+                        continue;
+                    }
+                    // Unwrapped, the step is step·jr − u (|·| ≤ π when not `every`).
+                    let delta = if every {
+                        angle_diff(grid(i, j), ac)
+                    } else {
+                        step * jr as Real - u
+                    };
+                    if delta.abs() > budget {
+                        continue;
+                    }
+                    let total = c0 + delta * delta;
+                    if total < cost[i * k + j] {
+                        cost[i * k + j] = total;
+                        pred[i * k + j] = jj as u32;
+                        any = true;
                     }
                 }
             }
-            if best.1 != NONE {
-                cost[i * k + j] = best.0;
-                pred[i * k + j] = best.1;
-                any = true;
-            }
         }
         if !any {
-            // No continuation within the rate limit: restart the corridor here.
+            // No continuation within the rate limit (or nothing to continue): restart the
+            // corridor here.
             for j in 0..k {
-                if row[j] {
+                if feasible[i * k + j] {
                     cost[i * k + j] = 0.0;
                 }
             }
         }
-        segment_start[i] = !linked || !any;
+        segment_start[i] = !any;
     }
 
-    // 5. Backtrack each segment, then one QP per segment.
+    // 6. Backtrack each segment, then one QP per segment.
     let mut dp_alpha = vec![Real::NAN; n];
     let mut dp_index = vec![NONE; n];
     let mut i = n;
@@ -288,7 +371,7 @@ pub fn plan_path(
         };
         loop {
             dp_index[i] = j as u32;
-            dp_alpha[i] = grid(j);
+            dp_alpha[i] = grid(i, j);
             if segment_start[i] || pred[i * k + j] == NONE {
                 break;
             }
@@ -326,17 +409,14 @@ pub fn plan_path(
         while e < n && dp_index[e] != NONE && !segment_start[e] {
             e += 1;
         }
-        // Segment [s, e): unwrap, bounds, QP.
+        // Segment [s, e): offsets x from the corridor, their bounds, the linearised steps.
         let m = e - s;
-        let mut reference = Vec::with_capacity(m);
         let mut lo = Vec::with_capacity(m);
         let mut hi = Vec::with_capacity(m);
         let mut rate = Vec::with_capacity(m.saturating_sub(1));
-        let mut prev = dp_alpha[s];
+        let mut gain = Vec::with_capacity(m.saturating_sub(1));
+        let mut shift = Vec::with_capacity(m.saturating_sub(1));
         for i in s..e {
-            let a = prev + angle_diff(dp_alpha[i], prev);
-            prev = a;
-            reference.push(a);
             let set = safe[i].as_ref().expect("a DP point has a safe set");
             let j0 = dp_index[i] as usize;
             // Walk the run of feasible samples; where it ends at the safe set's own boundary use
@@ -349,14 +429,14 @@ pub fn plan_path(
                     }
                     let next = (j0 as isize + dir * (w as isize + 1)).rem_euclid(k as isize);
                     if !feasible[i * k + next as usize] {
-                        let out = grid(next as usize);
+                        let out = grid(i, next as usize);
                         return if set.contains(out) {
                             step * w as Real
                         } else {
                             // The exact arc end lies between the last feasible sample and `out`.
-                            let arc = set.arc_containing(grid(j0)).expect("j0 is in the set");
+                            let arc = set.arc_containing(grid(i, j0)).expect("j0 is in the set");
                             let end = if dir > 0 { arc.1 } else { arc.0 };
-                            (angle_diff(end, grid(j0)) * dir as Real)
+                            (angle_diff(end, grid(i, j0)) * dir as Real)
                                 .clamp(0.0, step * (w + 1) as Real)
                         };
                     }
@@ -365,42 +445,80 @@ pub fn plan_path(
             };
             let (down, up) = (run(-1), run(1));
             let inset = |x: Real| if x >= PI { x } else { (x - ARC_INSET).max(0.0) };
-            lo.push(a - inset(down));
-            hi.push(a + inset(up));
+            lo.push(-inset(down));
+            hi.push(inset(up));
             if i > s {
-                rate.push(settings.alpha_rate * commands[i].1);
+                let t = transfers[i]
+                    .as_ref()
+                    .expect("a linked DP point has a transfer");
+                rate.push(planning_budget(rate_of(i)));
+                gain.push(t.slope(dp_alpha[i - 1]));
+                shift.push(angle_diff(dp_alpha[i], t.angle_or_same(dp_alpha[i - 1])));
             }
         }
-        let problem = PathProblem {
-            reference: &reference,
-            lo: &lo,
-            hi: &hi,
-            rate: &rate,
-        };
-        let sol = solve_path_qp(&path.qp, &problem).map_err(ResolveError::from)?;
-        plan.qp_status.push(sol.status);
-        plan.qp_iterations += sol.iterations;
-        let alphas: Vec<Real> = if sol.status.has_solution() {
-            sol.alpha.clone()
-        } else {
-            reference.clone()
-        };
+        let reference = vec![0.0; m];
+        let mut offsets = vec![0.0; m];
+        let mut alphas = vec![0.0; m];
+        let mut failed: Vec<usize> = Vec::new();
+        for _ in 0..=PIN_ROUNDS {
+            let problem = PathProblem {
+                reference: &reference,
+                lo: &lo,
+                hi: &hi,
+                rate: &rate,
+                gain: &gain,
+                shift: &shift,
+            };
+            let sol = solve_path_qp(&path.qp, &problem).map_err(ResolveError::from)?;
+            plan.qp_status.push(sol.status);
+            plan.qp_iterations += sol.iterations;
+            if !sol.status.has_solution() {
+                break;
+            }
+            // The exact check of the QP's answer: safe set and clearance per waypoint (the answer
+            // between samples may graze an obstacle), and the exact step from the previous one.
+            failed.clear();
+            for (idx, i) in (s..e).enumerate() {
+                let t = prepared[i]
+                    .target
+                    .as_ref()
+                    .expect("a DP point is reachable");
+                let a = wrap_angle(dp_alpha[i] + sol.alpha[idx]);
+                alphas[idx] = a;
+                let unsafe_here = !safe[i].as_ref().is_some_and(|set| set.contains(a))
+                    || min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
+                        .is_some_and(|c| c.value < d_min);
+                if unsafe_here {
+                    failed.push(idx);
+                }
+                if idx > 0 {
+                    let t = transfers[i]
+                        .as_ref()
+                        .expect("a linked DP point has a transfer");
+                    let turn = angle_diff(a, t.angle_or_same(alphas[idx - 1]));
+                    if turn.abs() > rate_of(i) {
+                        failed.extend([idx - 1, idx]);
+                    }
+                }
+            }
+            if failed.is_empty() {
+                offsets.copy_from_slice(&sol.alpha);
+                break;
+            }
+            // Pin the failures to the corridor (checked, and x = 0 keeps every row feasible).
+            for &idx in &failed {
+                lo[idx] = 0.0;
+                hi[idx] = 0.0;
+            }
+        }
+        // `offsets` stays 0 (the corridor) unless a QP answer passed the check.
         for (idx, i) in (s..e).enumerate() {
             let t = prepared[i]
                 .target
                 .as_ref()
                 .expect("a DP point is reachable");
-            let tool = prepared[i].tool;
-            // The QP answer between samples may graze an obstacle: check, else keep the DP sample
-            // (which was checked).
-            let mut a = wrap_angle(alphas[idx]);
-            let mut c = min_link_clearance(model, world, &t.circle, a, &tool, &mut buf);
-            if c.is_some_and(|c| c.value < d_min)
-                || !safe[i].as_ref().is_some_and(|s| s.contains(a))
-            {
-                a = dp_alpha[i];
-                c = min_link_clearance(model, world, &t.circle, a, &tool, &mut buf);
-            }
+            let a = wrap_angle(dp_alpha[i] + offsets[idx]);
+            let c = min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf);
             let q = t.solve_branch(model, a, branch).q;
             let outcome = if !model.within_limits(&q) {
                 Outcome::JointLimits
@@ -416,14 +534,28 @@ pub fn plan_path(
         }
         s = e;
     }
-    // 6. Speeds and rates between consecutive safe waypoints.
+
+    // 7. Every safe waypoint against the previous one: a corridor restart, the α rate on the
+    // continuous coordinate, the elbow displacement, the joint speeds.
+    let v = model.velocity_limits();
     for i in 1..n {
         let (Some(q0), Some(q1)) = (waypoints[i - 1].q, waypoints[i].q) else {
             continue;
         };
+        let (Some(a0), Some(a1)) = (waypoints[i - 1].alpha, waypoints[i].alpha) else {
+            continue;
+        };
+        let (Some(t0), Some(t1), Some(t)) =
+            (&prepared[i - 1].target, &prepared[i].target, &transfers[i])
+        else {
+            continue;
+        };
         let dt = commands[i].1;
-        let v = model.velocity_limits();
-        if segment_start[i] {
+        let rate = rate_of(i);
+        let turn = angle_diff(a1, t.angle_or_same(a0));
+        let moved = (t1.circle.point(a1) - t0.circle.point(a0)).norm();
+        let allowed = elbow_step_bound(&t0.circle, &t1.circle, model.d_se(), rate);
+        if segment_start[i] || turn.abs() > rate || moved > allowed + DISPLACEMENT_TOL {
             waypoints[i].outcome = Outcome::RateLimited;
         } else if (0..7).any(|j| angle_diff(q1[j], q0[j]).abs() > v[j] * dt) {
             waypoints[i].outcome = Outcome::VelocityLimited;

@@ -265,3 +265,7 @@ pub(crate) fn plane_through(point: &Vec3, n: &Vec3, safe: &Vec3) -> Plane {
 pub(crate) fn pose_at(p: &Vec3, rot: UnitQuaternion<Real>) -> Pose {
     Pose::from_parts(Translation3::new(p.x, p.y, p.z), rot)
 }
+
+/// Continuity of consecutive configurations: the continuous elbow coordinate and the elbow
+/// displacement the wrist motion allows.
+pub(crate) mod continuity;
