@@ -71,8 +71,9 @@ pub struct PathPlan {
     pub branch: Option<Branch>,
     /// One entry per input pose.
     pub waypoints: Vec<Waypoint>,
-    /// Status of the path QP of each corridor segment (a segment ends where no rate-limited
-    /// continuation exists).
+    /// Status of every path QP solve: one per corridor segment (a segment ends where no
+    /// rate-limited continuation exists), plus one per re-solve with the waypoints whose
+    /// answer failed the exact check pinned to the corridor.
     pub qp_status: Vec<QpStatus>,
     /// Interior-point iterations over all segments.
     pub qp_iterations: u32,
