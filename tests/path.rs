@@ -11,19 +11,21 @@ use std::io::Write as _;
 use std::process::{Command as Process, Stdio};
 
 use crate::util::continuity::{elbow_rotation, step_failures};
+use crate::util::geometry::{IndependentArm, array, check_configuration};
+use crate::util::server::TestServer;
 use crate::util::{
     Rng, TOL, check_safe, independent_min_clearance, plane_through, pose_at, random_q, test_arms,
     world_points,
 };
-use elbowroom::kinematics::{arm_points, elbow_angle, elbow_circle, forward_kinematics};
+use elbowroom::kinematics::{elbow_angle, elbow_circle, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::redundancy::{
     Command, Outcome, PathSettings, Resolver, ResolverSettings, plan_path,
 };
 use elbowroom::robot::{ArmModel, Catalogue};
+use elbowroom::service::ServiceConfig;
 use elbowroom::service::pb;
 use elbowroom::service::pb::redundancy_client::RedundancyClient;
-use elbowroom::service::{Service, ServiceConfig};
 use elbowroom::world::{Obstacle, ObstacleShape, World};
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 
@@ -416,16 +418,21 @@ fn crossing_failures(
             continue;
         };
         let q = model.joint_map().to_dh(&q_user);
-        if let Err(e) = check_safe(model, &World::new(), 0.0, &poses[k], &q) {
+        let arm = IndependentArm::new(model.spec());
+        let pose = poses[k].to_homogeneous();
+        if let Err(e) = check_configuration(&arm, &[], &[], 0.0, &pose, &array(&q_user), TOL) {
             failures.push(format!("{}: {e}", what(k)));
         }
         // α_E is the elbow's angle on the commanded pose's circle, in the robot's reference. (On
         // the singular set itself `elbow_angle(q)` would re-derive the frame from FK's wrist,
         // which rounding puts 1e-17 m off the line: any angle at all.)
         let circle = elbow_circle(model, &poses[k]).expect("the crossings are reachable");
-        let a = circle
-            .angle_of(&arm_points(model, &q).elbow)
-            .expect("the elbow is off the axis");
+        let [_, elbow, _, _] = arm.points(&array(&q));
+        let elbow = model
+            .world_from_base()
+            .inverse_transform_point(&elbow.into())
+            .coords;
+        let a = circle.angle_of(&elbow).expect("the elbow is off the axis");
         match alpha {
             Some(wa) if angle_diff(*wa, a).abs() <= 1e-9 => {}
             _ => failures.push(format!("{}: α {alpha:?} but the elbow is at {a}", what(k))),
@@ -512,18 +519,8 @@ fn pb_pose(p: &Pose) -> pb::Pose {
 #[tokio::test]
 async fn plan_path_rpc_keeps_the_elbow_continuous_across_the_singular_set() {
     let catalogue = crossing_catalogue();
-    let service = Service::new(crossing_catalogue(), ServiceConfig::default());
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(service.serve(listener, async move {
-        let _ = stopped.await;
-    }));
-    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
+    let server = TestServer::start_with(crossing_catalogue(), ServiceConfig::default()).await;
+    let channel = server.channel().await;
     let mut client = RedundancyClient::new(channel);
     let mut failures = Vec::new();
     for c in crossings() {
@@ -559,8 +556,7 @@ async fn plan_path_rpc_keeps_the_elbow_continuous_across_the_singular_set() {
             .collect();
         failures.extend(crossing_failures(model, c, "PlanPath", &rows));
     }
-    let _ = stop.send(());
-    server.await.unwrap().expect("the server stops cleanly");
+    server.stop().await;
     assert_no_failures(&failures);
 }
 

@@ -1,5 +1,6 @@
-//! Continuity of consecutive configurations, measured from FK points alone (no reference
-//! direction, no code of the planner or the resolver).
+//! Continuity of consecutive configurations, measured from the shoulder, elbow and wrist points
+//! of the tests' own forward kinematics ([`IndependentArm`]): no reference direction and no
+//! kinematics, planner or resolver code of the library.
 //!
 //! **The continuous elbow coordinate.** Between two configurations with shoulder S, elbows
 //! E₀, E₁ and wrists W₀, W₁, the elbow's step about the new shoulder–wrist axis
@@ -26,19 +27,25 @@
 //! while the reference flips under it moves the elbow across its circle (up to 2R₁, tenths of a
 //! metre) and breaks this bound by orders of magnitude.
 
-use elbowroom::kinematics::arm_points;
 use elbowroom::math::{JointVector, Real, Vec3, angle_diff};
 use elbowroom::robot::ArmModel;
 
 use super::TOL;
+use super::geometry::{IndependentArm, array};
+
+/// S, E, W of DH angles `q` (world frame: every quantity here is invariant under the base pose).
+fn sew(model: &ArmModel, q: &JointVector) -> [Vec3; 3] {
+    let [s, e, w, _] = IndependentArm::new(model.spec()).points(&array(q));
+    [s, e, w]
+}
 
 /// The elbow's signed rotation about the new shoulder–wrist axis from `q0` to `q1` (DH),
 /// radians: the step of the continuous elbow coordinate (module docs).
 pub(crate) fn elbow_rotation(model: &ArmModel, q0: &JointVector, q1: &JointVector) -> Real {
-    let (p0, p1) = (arm_points(model, q0), arm_points(model, q1));
-    let z = (p1.wrist - p1.shoulder).normalize();
+    let ([_, e0, _], [s, e1, w1]) = (sew(model, q0), sew(model, q1));
+    let z = (w1 - s).normalize();
     let flat = |v: Vec3| v - z * z.dot(&v);
-    let (a, b) = (flat(p0.elbow - p1.shoulder), flat(p1.elbow - p1.shoulder));
+    let (a, b) = (flat(e0 - s), flat(e1 - s));
     z.dot(&a.cross(&b)).atan2(a.dot(&b))
 }
 
@@ -53,20 +60,20 @@ fn cone_angle(model: &ArmModel, length: Real) -> Real {
 
 /// `(‖E₁ − E₀‖, bound)` in metres for a step from `q0` to `q1` (DH) with the elbow allowed to
 /// turn by at most `max_rotation` radians: the bound of the module docs, from the wrist
-/// positions of FK alone.
+/// positions alone (and the arm's lengths).
 pub(crate) fn elbow_displacement(
     model: &ArmModel,
     q0: &JointVector,
     q1: &JointVector,
     max_rotation: Real,
 ) -> (Real, Real) {
-    let (p0, p1) = (arm_points(model, q0), arm_points(model, q1));
-    let (sw0, sw1) = (p0.wrist - p0.shoulder, p1.wrist - p1.shoulder);
+    let ([s, e0, w0], [_, e1, w1]) = (sew(model, q0), sew(model, q1));
+    let (sw0, sw1) = (w0 - s, w1 - s);
     let tilt = sw0.cross(&sw1).norm().atan2(sw0.dot(&sw1));
     let (b0, b1) = (cone_angle(model, sw0.norm()), cone_angle(model, sw1.norm()));
     let d_se = model.d_se();
     let bound = d_se * (tilt + (b1 - b0).abs()) + d_se * b1.sin() * max_rotation;
-    ((p1.elbow - p0.elbow).norm(), bound)
+    ((e1 - e0).norm(), bound)
 }
 
 /// Everything one step between consecutive `Ok` configurations (DH) must satisfy, checked
