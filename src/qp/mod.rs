@@ -53,7 +53,7 @@
 //! at most 6 nonzeros per column; both are assembled directly in CSC form, O(N) memory and time.
 //!
 //! - [`elbow`]: the per-cycle elbow QP, its workspace and its one-shot form.
-//! - [`certificate`]: the closed-form candidate of the elbow QP and its KKT certificate.
+//! - `certificate`: the closed-form candidate of the elbow QP and its KKT certificate.
 //! - [`path`](mod@path): the path QP over every waypoint.
 //! - this file: the outcomes, errors and interior-point settings both QPs share.
 

@@ -298,14 +298,14 @@ pub enum UrdfError {
         /// Their names, comma-separated.
         joints: String,
     },
-    /// Every chain below the base has fewer than seven revolute joints: not a 7-DOF arm.
+    /// Every chain below the base has fewer than seven moving joints: not a 7-DOF arm.
     #[error(
-        "no chain below `{base}` has 7 revolute joints (the longest has {most}): elbowroom resolves 7-DOF SRS arms only"
+        "no chain below `{base}` has 7 joints (the longest has {most}): elbowroom resolves 7-DOF SRS arms only"
     )]
     TooFewJoints {
         /// The base link.
         base: String,
-        /// The most revolute joints on any chain below it.
+        /// The most moving (non-fixed) joints on any chain below it.
         most: usize,
     },
     /// No tip link was given and none (or several) can be picked.
@@ -547,7 +547,12 @@ impl<'a> Tree<'a> {
             };
             let joints = || path.iter().map(|&j| &self.robot.joints[j].joint_type);
             let revolute = joints().filter(|t| is_revolute(t)).count();
-            most = most.max(revolute);
+            // Joints that move, of any kind: a prismatic joint in a 7-joint chain is worth
+            // naming, a chain of six revolute joints is not an arm elbowroom resolves.
+            let moving = joints()
+                .filter(|t| **t != urdf_rs::JointType::Fixed)
+                .count();
+            most = most.max(moving);
             let other_kind = path
                 .iter()
                 .map(|&j| &self.robot.joints[j])
