@@ -348,6 +348,26 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         .resolver
         .validate()
         .map_err(|e| format!("[resolver]: {e}"))?;
+    // One start-up line says what this server holds, so a log shows what a client could use.
+    // Tokens are secrets: only their count and the robots they open are logged.
+    let robot_names: Vec<&str> = cat.robots().iter().map(|m| m.name()).collect();
+    let world_names: Vec<&str> = file.worlds.keys().map(String::as_str).collect();
+    let token_robots: std::collections::BTreeSet<&str> =
+        file.tokens.values().flatten().map(String::as_str).collect();
+    let summary = format!(
+        "robots [{}]; worlds [{}]; {}",
+        robot_names.join(", "),
+        world_names.join(", "),
+        if file.tokens.is_empty() {
+            "no authentication".to_owned()
+        } else {
+            format!(
+                "{} bearer tokens for robots [{}]",
+                file.tokens.len(),
+                token_robots.into_iter().collect::<Vec<_>>().join(", ")
+            )
+        }
+    );
     let service = Service::new(cat, config);
     for (name, path) in &file.worlds {
         let w = load_world(path).map_err(|e| e.to_string())?;
@@ -376,6 +396,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             ),
             None => tracing::info!(%bound, "elbowroom serving (plaintext)"),
         }
+        tracing::info!("{summary}");
         service
             .serve_with_tls(listener, tls, shutdown_signal())
             .await

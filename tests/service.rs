@@ -542,11 +542,37 @@ async fn worlds_create_update_delete_with_versions_and_limits() {
     srv.stop().await;
 }
 
+/// The services a reflection answer lists, through `v1` or `v1alpha` (the two packages
+/// generate the same messages under different paths, hence the macro).
+macro_rules! reflected_services {
+    ($v:ident, $ch:expr) => {{
+        use tonic_reflection::pb::$v::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::$v::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::$v::server_reflection_response::MessageResponse;
+        let mut rc = ServerReflectionClient::new($ch);
+        let mut inb = rc
+            .server_reflection_info(tokio_stream::once(
+                tonic_reflection::pb::$v::ServerReflectionRequest {
+                    host: String::new(),
+                    message_request: Some(MessageRequest::ListServices(String::new())),
+                },
+            ))
+            .await
+            .unwrap()
+            .into_inner();
+        let resp = inb.message().await.unwrap().unwrap();
+        let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+            panic!("list services answer expected");
+        };
+        list.service
+            .into_iter()
+            .map(|s| s.name)
+            .collect::<Vec<String>>()
+    }};
+}
+
 #[tokio::test]
-async fn health_and_reflection_list_the_services() {
-    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
-    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
-    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+async fn health_and_both_reflection_versions_list_the_services() {
     let srv = TestServer::start(Limits::default()).await;
     let ch = srv.channel().await;
     let mut h = tonic_health::pb::health_client::HealthClient::new(ch.clone());
@@ -558,31 +584,21 @@ async fn health_and_reflection_list_the_services() {
             .into_inner();
         assert_eq!(r.status, 1, "{s} is SERVING");
     }
-    let mut rc = ServerReflectionClient::new(ch);
-    let mut inb = rc
-        .server_reflection_info(tokio_stream::once(
-            tonic_reflection::pb::v1::ServerReflectionRequest {
-                host: String::new(),
-                message_request: Some(MessageRequest::ListServices(String::new())),
-            },
-        ))
-        .await
-        .unwrap()
-        .into_inner();
-    let resp = inb.message().await.unwrap().unwrap();
-    let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
-        panic!("list services answer expected");
-    };
-    let names: Vec<_> = list.service.iter().map(|s| s.name.as_str()).collect();
-    for want in [
-        "elbowroom.v1.Robots",
-        "elbowroom.v1.Kinematics",
-        "elbowroom.v1.Redundancy",
-        "elbowroom.v1.Worlds",
-        "elbowroom.v1.Teleop",
-        "grpc.health.v1.Health",
-    ] {
-        assert!(names.contains(&want), "{want} in {names:?}");
+    let v1 = reflected_services!(v1, ch.clone());
+    let v1alpha = reflected_services!(v1alpha, ch);
+    for names in [&v1, &v1alpha] {
+        for want in [
+            "elbowroom.v1.Robots",
+            "elbowroom.v1.Kinematics",
+            "elbowroom.v1.Redundancy",
+            "elbowroom.v1.Worlds",
+            "elbowroom.v1.Teleop",
+            "grpc.health.v1.Health",
+            "grpc.reflection.v1.ServerReflection",
+            "grpc.reflection.v1alpha.ServerReflection",
+        ] {
+            assert!(names.iter().any(|n| n == want), "{want} in {names:?}");
+        }
     }
     srv.stop().await;
 }
@@ -608,11 +624,8 @@ async fn teleop_survives_bad_commands_in_order_with_twists() {
                 y: 0.0,
                 z: 0.0,
             }),
-            angular: Some(pb::Vec3 {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-            }),
+            // Left out: a missing part of a twist is zero.
+            angular: None,
         })),
         dt: 0.01,
         preferred_alpha: None,

@@ -39,6 +39,14 @@ pub fn vec3(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
     vec3_named(|| field.to_owned(), v)
 }
 
+/// [`vec3`] for a part that may be left out, meaning zero (a twist's `linear` or `angular`).
+pub fn vec3_or_zero(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
+    match v {
+        None => Ok(Vec3::zeros()),
+        Some(_) => vec3(field, v),
+    }
+}
+
 /// [`vec3`] with the field's name made only on the error path: this runs for every command.
 fn vec3_named(field: impl Fn() -> String, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
     let v = v.ok_or_else(|| Error::invalid(field(), "is required"))?;

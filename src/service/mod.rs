@@ -414,10 +414,20 @@ impl Service {
         reporter
             .set_serving::<pb::teleop_server::TeleopServer<teleop::TeleopHandler>>()
             .await;
-        let reflection = tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-            .build_v1()?;
+        // Both reflection versions: grpcurl before 1.9 and many other tools speak only v1alpha.
+        let reflection = || {
+            tonic_reflection::server::Builder::configure()
+                .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_reflection::pb::v1::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(
+                    tonic_reflection::pb::v1alpha::FILE_DESCRIPTOR_SET,
+                )
+                // Registered above, so that each version lists both.
+                .include_reflection_service(false)
+        };
+        let reflection_v1 = reflection().build_v1()?;
+        let reflection_v1alpha = reflection().build_v1alpha()?;
         let h = unary::Handlers(self.state.clone());
         let t = teleop::TeleopHandler(self.state.clone());
         macro_rules! limited {
@@ -438,7 +448,8 @@ impl Service {
                 oversize_is_resource_exhausted,
             ))
             .add_service(health)
-            .add_service(reflection)
+            .add_service(reflection_v1)
+            .add_service(reflection_v1alpha)
             .add_service(limited!(pb::robots_server::RobotsServer::new(h.clone())))
             .add_service(limited!(pb::kinematics_server::KinematicsServer::new(
                 h.clone()

@@ -96,10 +96,10 @@ impl pb::teleop_server::Teleop for TeleopHandler {
 }
 
 /// The twist integration documented on `Twist` in the proto: base-frame linear and angular
-/// velocity, angular about the flange origin.
+/// velocity, angular about the flange origin; a part left out is zero.
 fn integrate_twist(current: &Pose, t: &pb::Twist, dt: f64) -> Result<Pose, Error> {
-    let v = cv::vec3("command.twist.linear", t.linear.as_ref())?;
-    let w = cv::vec3("command.twist.angular", t.angular.as_ref())?;
+    let v = cv::vec3_or_zero("command.twist.linear", t.linear.as_ref())?;
+    let w = cv::vec3_or_zero("command.twist.angular", t.angular.as_ref())?;
     let rotation = UnitQuaternion::from_scaled_axis(w * dt) * current.rotation;
     let translation = Translation3::from(current.translation.vector + v * dt);
     Ok(Pose::from_parts(translation, rotation))
@@ -134,6 +134,8 @@ async fn run_session(
     tracing::info!(robot = %start.robot, world = %start.world_name, %peer, "session start");
     let (mut commands, mut invalid) = (0u64, 0u64);
     let mut stop = state.shutting_down.subscribe();
+    // Why a broken stream broke, for the one line that ends the session.
+    let mut cause: Option<String> = None;
     let end_reason = loop {
         let msg = tokio::select! {
             m = inbound.message() => m,
@@ -153,13 +155,13 @@ async fn run_session(
                 break "oversized message";
             }
             Err(e) => {
-                let mut cause = String::new();
-                let mut src = std::error::Error::source(&e);
-                while let Some(c) = src {
-                    cause.push_str(&format!(": {c}"));
-                    src = c.source();
+                // The status message already spells the error chain; its root cause alone says
+                // what happened (typically the connection reset by a client that left).
+                let mut root: &dyn std::error::Error = &e;
+                while let Some(c) = root.source() {
+                    root = c;
                 }
-                tracing::warn!(robot = %start.robot, %peer, status = %e.message(), %cause, "session stream error");
+                cause = Some(root.to_string());
                 break "client error";
             }
         };
@@ -233,6 +235,7 @@ async fn run_session(
         invalid,
         secs = began.elapsed().as_secs_f64(),
         reason = end_reason,
+        cause = cause.as_deref().unwrap_or(""),
         "session end"
     );
 }
