@@ -10,7 +10,7 @@ use elbowroom::demo::run_paper_demo;
 use elbowroom::kinematics::Branch;
 use elbowroom::redundancy::{PathSettings, ResolverSettings};
 use elbowroom::robot::Catalogue;
-use elbowroom::world::{World, load_world};
+use elbowroom::world::{World, load_world, load_world_file};
 
 #[derive(Parser)]
 #[command(
@@ -335,7 +335,8 @@ fn serve(a: ServeArgs) -> Result<(), String> {
     };
     let mut config = ServiceConfig {
         limits: flags.apply(file.limits.apply(Default::default())),
-        tokens: file.token_scopes(),
+        credentials: file.credentials(|v| std::env::var(v).ok())?,
+        reflection: file.reflection.unwrap_or(true),
         ..ServiceConfig::default()
     };
     if let Some(d) = file.resolver.safety_distance {
@@ -349,30 +350,29 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         .validate()
         .map_err(|e| format!("[resolver]: {e}"))?;
     // One start-up line says what this server holds, so a log shows what a client could use.
-    // Tokens are secrets: only their count and the robots they open are logged.
+    // Tokens are secrets: only their names are logged.
     let robot_names: Vec<&str> = cat.robots().iter().map(|m| m.name()).collect();
     let world_names: Vec<&str> = file.worlds.keys().map(String::as_str).collect();
-    let token_robots: std::collections::BTreeSet<&str> =
-        file.tokens.values().flatten().map(String::as_str).collect();
+    let token_names: Vec<&str> = config
+        .credentials
+        .principals()
+        .map(|p| p.name.as_str())
+        .collect();
     let summary = format!(
         "robots [{}]; worlds [{}]; {}",
         robot_names.join(", "),
         world_names.join(", "),
-        if file.tokens.is_empty() {
+        if token_names.is_empty() {
             "no authentication".to_owned()
         } else {
-            format!(
-                "{} bearer tokens for robots [{}]",
-                file.tokens.len(),
-                token_robots.into_iter().collect::<Vec<_>>().join(", ")
-            )
+            format!("tokens [{}]", token_names.join(", "))
         }
     );
     let service = Service::new(cat, config);
     for (name, path) in &file.worlds {
-        let w = load_world(path).map_err(|e| e.to_string())?;
+        let f = load_world_file(path).map_err(|e| e.to_string())?;
         service
-            .put_world(name, w)
+            .put_world(name, f.world, &f.robots)
             .map_err(|e| format!("world {name:?}: {e}"))?;
     }
     let rt = runtime(a.workers)?;

@@ -308,6 +308,7 @@ async fn put_world(ch: &Channel, name: &str, planes: Vec<pb::Plane>, obstacles: 
             world: name.into(),
             planes,
             obstacles,
+            ..Default::default()
         })
         .await
         .unwrap_or_else(|e| panic!("PutWorld {name}: {e}"));

@@ -451,6 +451,7 @@ async fn worlds_create_update_delete_with_versions_and_limits() {
                 ..Default::default()
             }],
             obstacles: vec![ball("b0", 2.0, 2.0, 2.0, 0.1)],
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -899,93 +900,6 @@ async fn serve_subcommand_binds_port_zero_and_stops_on_sigterm() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[tokio::test]
-async fn tokens_are_scoped_to_robots() {
-    use elbowroom::service::TokenScope;
-    use tonic::metadata::MetadataValue;
-    let service = Service::new(
-        Catalogue::builtin(),
-        ServiceConfig {
-            tokens: [
-                ("op".to_owned(), TokenScope::Robots(vec!["paper".into()])),
-                ("admin".to_owned(), TokenScope::All),
-            ]
-            .into_iter()
-            .collect(),
-            ..ServiceConfig::default()
-        },
-    );
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop, rx) = oneshot::channel::<()>();
-    let task = tokio::spawn(service.serve(listener, async {
-        let _ = rx.await;
-    }));
-    let ch = Channel::from_shared(format!("http://{addr}"))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    let req = |robot: &str, token: Option<&str>| {
-        let mut r = tonic::Request::new(pb::ElbowAngleRequest {
-            robot: robot.into(),
-            q: Q.to_vec(),
-        });
-        if let Some(t) = token {
-            let v: MetadataValue<_> = format!("Bearer {t}").parse().unwrap();
-            r.metadata_mut().insert("authorization", v);
-        }
-        r
-    };
-    let mut k = KinematicsClient::new(ch.clone());
-    let code = |r: Result<_, tonic::Status>| r.map(|_| Code::Ok).unwrap_or_else(|e| e.code());
-    assert_eq!(
-        code(k.elbow_angle(req("paper", None)).await),
-        Code::Unauthenticated
-    );
-    assert_eq!(
-        code(k.elbow_angle(req("paper", Some("nope"))).await),
-        Code::Unauthenticated
-    );
-    assert_eq!(
-        code(k.elbow_angle(req("paper", Some("op"))).await),
-        Code::Ok
-    );
-    assert_eq!(
-        code(k.elbow_angle(req("iiwa14", Some("op"))).await),
-        Code::PermissionDenied
-    );
-    assert_eq!(
-        code(k.elbow_angle(req("iiwa14", Some("admin"))).await),
-        Code::Ok
-    );
-    // Teleop: the scope is checked on `start`.
-    let (tx, rxs) = mpsc::channel(4);
-    tx.send(pb::TeleopRequest {
-        msg: Some(pb::teleop_request::Msg::Start(start("iiwa14", "", &[]))),
-    })
-    .await
-    .unwrap();
-    let mut r = tonic::Request::new(ReceiverStream::new(rxs));
-    r.metadata_mut()
-        .insert("authorization", "Bearer op".parse().unwrap());
-    let e = TeleopClient::new(ch.clone())
-        .teleoperate(r)
-        .await
-        .err()
-        .unwrap();
-    assert_eq!(e.code(), Code::PermissionDenied);
-    // Health stays open.
-    let h = tonic_health::pb::health_client::HealthClient::new(ch)
-        .check(tonic_health::pb::HealthCheckRequest {
-            service: String::new(),
-        })
-        .await;
-    assert!(h.is_ok());
-    let _ = stop.send(());
-    task.await.unwrap().unwrap();
 }
 
 #[tokio::test]

@@ -1,5 +1,6 @@
 //! The integration tests, one binary (ripgrep's and parry's layout).
 //!
+//! - `access`: world scopes, command leases, listings and tokens, over gRPC from a `serve.toml`.
 //! - `fk_reference`: FK of the paper's arm against independently computed reference data.
 //! - `ik_round_trip`: FK∘IK on every branch, for the presets and random SRS arms (proptest).
 //! - `singularities`: the neighbourhoods of every singularity give finite, flagged answers.
@@ -14,6 +15,7 @@
 
 mod util;
 
+mod access;
 mod cli;
 mod conventions;
 mod doors;

@@ -67,12 +67,36 @@ pub enum ConfigError {
     },
 }
 
+/// Whether a robot stands for one physical arm, which one session at a time may command, or is
+/// a model any number of sessions may drive (simulation, planning).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandMode {
+    /// Any number of sessions at once (the built-in presets' default).
+    Shared,
+    /// One commanding session at a time, holding the robot's command lease (the default of a
+    /// robot from a robots file or a URDF).
+    Exclusive,
+}
+
+impl CommandMode {
+    /// The name used in robots files.
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandMode::Shared => "shared",
+            CommandMode::Exclusive => "exclusive",
+        }
+    }
+}
+
 /// The robots a process knows: the presets, then those from config files.
 #[derive(Debug, Clone)]
 pub struct Catalogue {
     robots: Vec<ArmModel>,
     /// How each robot that came from a URDF was derived, by robot name.
     urdf_reports: Vec<(String, UrdfReport)>,
+    /// The robots whose command is exclusive.
+    exclusive: Vec<String>,
 }
 
 impl Default for Catalogue {
@@ -90,6 +114,16 @@ impl Catalogue {
                 .map(|n| preset(n).expect("every preset name has a preset"))
                 .collect(),
             urdf_reports: Vec::new(),
+            exclusive: Vec::new(),
+        }
+    }
+
+    /// Whether the robot called `name` is commanded by one session at a time.
+    pub fn command_mode(&self, name: &str) -> CommandMode {
+        if self.exclusive.iter().any(|n| n == name) {
+            CommandMode::Exclusive
+        } else {
+            CommandMode::Shared
         }
     }
 
@@ -115,7 +149,7 @@ impl Catalogue {
                 },
             )?;
             let name = arm.model.name().to_owned();
-            cat.push(arm.model, Some(arm.report))
+            cat.push(arm.model, Some(arm.report), CommandMode::Exclusive)
                 .map_err(|reason| ConfigError::Invalid {
                     file: path.to_owned(),
                     robot: name,
@@ -133,7 +167,12 @@ impl Catalogue {
     }
 
     /// Adds a robot unless its name is taken; the error is the reason, for a message.
-    fn push(&mut self, model: ArmModel, report: Option<UrdfReport>) -> Result<(), String> {
+    fn push(
+        &mut self,
+        model: ArmModel,
+        report: Option<UrdfReport>,
+        command: CommandMode,
+    ) -> Result<(), String> {
         if self.robots.iter().any(|m| m.name() == model.name()) {
             return Err(format!(
                 "`{}` is already in the catalogue (built-in: {}); pick another name, \
@@ -145,6 +184,9 @@ impl Catalogue {
         }
         if let Some(r) = report {
             self.urdf_reports.push((model.name().to_owned(), r));
+        }
+        if command == CommandMode::Exclusive {
+            self.exclusive.push(model.name().to_owned());
         }
         self.robots.push(model);
         Ok(())
@@ -178,8 +220,9 @@ impl Catalogue {
                 reason,
             };
             let dir = file.parent().unwrap_or(Path::new(""));
+            let command = r.command.unwrap_or(CommandMode::Exclusive);
             let (model, report) = r.into_model(dir).map_err(|(k, why)| invalid(&k, why))?;
-            self.push(model, report)
+            self.push(model, report, command)
                 .map_err(|reason| invalid("name", reason))?;
         }
         Ok(())
@@ -221,6 +264,8 @@ struct FileToml {
 #[serde(deny_unknown_fields)]
 struct RobotToml {
     name: Option<String>,
+    /// `exclusive` (default: a physical arm, one commander) or `shared` (a model).
+    command: Option<CommandMode>,
     preset: Option<String>,
     /// A URDF file, relative to the TOML file's directory.
     urdf: Option<PathBuf>,

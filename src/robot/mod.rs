@@ -12,7 +12,7 @@ pub(crate) mod config;
 mod presets;
 mod urdf;
 
-pub use config::{Catalogue, ConfigError};
+pub use config::{Catalogue, CommandMode, ConfigError};
 pub use presets::{PRESET_NAMES, preset};
 pub use urdf::{
     DEFAULT_LINK_RADII, EXACT_TOLERANCE, SrsCheck, SrsCheckKind, UrdfArm, UrdfError, UrdfOptions,

@@ -18,9 +18,16 @@
 //! [worlds]                        # named worlds loaded at start (world files, world frame)
 //! cell = "cell.toml"
 //!
-//! [tokens]                        # bearer tokens → robots they may use ("*" = all);
-//! "s3cret-operator" = ["paper"]    # none: no authentication
-//! "s3cret-admin" = ["*"]
+//! reflection = true               # serve gRPC reflection (v1 and v1alpha)
+//!
+//! [tokens.operator]                # a token, by name (logs and audit lines show the name only)
+//! sha256 = "9f86d081884c7d65…"     # its SHA-256 in hex; or token_file = "op.token",
+//!                                  # token_env = "OP_TOKEN", or token = "clear text"
+//! robots = ["paper"]               # the robots it acts on ("*" = every robot)
+//! permissions = ["use", "command"] # use, command, take_over, edit_world, admin
+//!
+//! [tokens]                         # short form: clear token = robots, with use, command,
+//! "s3cret-admin" = ["*"]           # take_over and edit_world ("*": admin)
 //!
 //! [tls]                           # both or neither; none: plaintext
 //! cert = "server.pem"             # PEM certificate chain, leaf first
@@ -33,6 +40,8 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::Limits;
+use crate::access::token::{Credential, Credentials, Digest, is_token68};
+use crate::access::{Permission, Permissions, Principal, Robots};
 
 /// The parsed file; relative paths are resolved against the file's directory.
 #[derive(Debug, Clone, Default, Deserialize, PartialEq)]
@@ -51,9 +60,14 @@ pub struct ServeFile {
     /// World name → world file.
     #[serde(default)]
     pub worlds: BTreeMap<String, PathBuf>,
-    /// Bearer token → robots it may use (`"*"` for all).
+    /// Serve gRPC reflection (default true).
+    pub reflection: Option<bool>,
+    /// Token name → its secret, robots and permissions (or, short form, clear token → robots).
     #[serde(default)]
-    pub tokens: BTreeMap<String, Vec<String>>,
+    pub tokens: BTreeMap<String, toml::Value>,
+    /// The file's directory, against which `token_file` paths resolve.
+    #[serde(skip)]
+    pub dir: PathBuf,
     /// TLS certificate and key files.
     #[serde(default)]
     pub tls: TlsFile,
@@ -89,6 +103,53 @@ impl TlsFile {
             (None, Some(_)) => Err(format!(
                 "{key_name} is set but {cert_name} is not: give both or neither"
             )),
+        }
+    }
+}
+
+/// `[tokens.NAME]`: one token in the long form.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TokenTable {
+    token: Option<String>,
+    sha256: Option<String>,
+    token_file: Option<PathBuf>,
+    token_env: Option<String>,
+    robots: Vec<String>,
+    permissions: Vec<String>,
+}
+
+impl TokenTable {
+    /// The digest of the one secret given: a clear token, a digest, a file (its content without
+    /// one final line break) or an environment variable (its exact value).
+    fn digest(&self, dir: &Path, env: &impl Fn(&str) -> Option<String>) -> Result<Digest, String> {
+        let clear = |t: &str, from: &str| {
+            if is_token68(t) {
+                Ok(Digest::of(t))
+            } else {
+                Err(format!(
+                    "the token from {from} has characters outside A–Z a–z 0–9 - . _ ~ + / (then =)"
+                ))
+            }
+        };
+        match (&self.token, &self.sha256, &self.token_file, &self.token_env) {
+            (Some(t), None, None, None) => clear(t, "`token`"),
+            (None, Some(h), None, None) => Digest::from_hex(h).map_err(|e| format!("sha256: {e}")),
+            (None, None, Some(f), None) => {
+                let path = dir.join(f);
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| format!("token_file {}: {e}", path.display()))?;
+                let t = text
+                    .strip_suffix("\r\n")
+                    .or_else(|| text.strip_suffix('\n'))
+                    .unwrap_or(&text);
+                clear(t, &format!("token_file {}", path.display()))
+            }
+            (None, None, None, Some(var)) => {
+                let t = env(var).ok_or_else(|| format!("token_env: {var} is not set"))?;
+                clear(&t, &format!("token_env {var}"))
+            }
+            _ => Err("give exactly one of token, sha256, token_file, token_env".into()),
         }
     }
 }
@@ -140,19 +201,76 @@ impl LimitsFile {
 }
 
 impl ServeFile {
-    /// The `[tokens]` table as scopes.
-    pub fn token_scopes(&self) -> std::collections::HashMap<String, super::TokenScope> {
-        self.tokens
-            .iter()
-            .map(|(t, rs)| {
-                let scope = if rs.iter().any(|r| r == "*") {
-                    super::TokenScope::All
-                } else {
-                    super::TokenScope::Robots(rs.clone())
-                };
-                (t.clone(), scope)
-            })
-            .collect()
+    /// The `[tokens]` table as credentials; `env` reads an environment variable (`token_env`).
+    ///
+    /// # Errors
+    /// A message naming the `[tokens.NAME]` entry and what is wrong with it.
+    pub fn credentials(&self, env: impl Fn(&str) -> Option<String>) -> Result<Credentials, String> {
+        let mut entries = Vec::with_capacity(self.tokens.len());
+        let mut unnamed = 0;
+        for (key, value) in &self.tokens {
+            let entry = match value {
+                toml::Value::Array(_) => {
+                    // The key is the secret itself: it must not reach a message or a log.
+                    unnamed += 1;
+                    let name = format!("unnamed-{unnamed}");
+                    let robots: Vec<String> = value.clone().try_into().map_err(|_| {
+                        format!("[tokens] {name}: the short form is \"token\" = [\"robot\", …]")
+                    })?;
+                    if !is_token68(key) {
+                        return Err(format!(
+                            "[tokens] {name}: a token is made of A–Z a–z 0–9 - . _ ~ + / (then =)"
+                        ));
+                    }
+                    let permissions = if robots.iter().any(|r| r == "*") {
+                        Permissions::of([Permission::Admin])
+                    } else {
+                        Permissions::of([
+                            Permission::Use,
+                            Permission::Command,
+                            Permission::TakeOver,
+                            Permission::EditWorld,
+                        ])
+                    };
+                    let principal = Principal {
+                        name,
+                        robots: Robots::from_names(&robots),
+                        permissions,
+                    };
+                    Credential::new(Digest::of(key), principal)
+                }
+                toml::Value::Table(_) => {
+                    let at = |e: String| format!("[tokens.{key}]: {e}");
+                    let t: TokenTable = value
+                        .clone()
+                        .try_into()
+                        .map_err(|e: toml::de::Error| at(e.message().to_owned()))?;
+                    let digest = t.digest(&self.dir, &env).map_err(at)?;
+                    if t.robots.is_empty() {
+                        return Err(at("`robots` is empty; name robots or \"*\"".into()));
+                    }
+                    let permissions = t
+                        .permissions
+                        .iter()
+                        .map(|p| Permission::parse(p))
+                        .collect::<Result<Vec<_>, _>>()
+                        .map_err(at)?;
+                    let principal = Principal {
+                        name: key.clone(),
+                        robots: Robots::from_names(&t.robots),
+                        permissions: Permissions::of(permissions),
+                    };
+                    Credential::new(digest, principal)
+                }
+                _ => {
+                    return Err("[tokens]: each entry is a table [tokens.NAME] \
+                                (or the short form \"token\" = [robots])"
+                        .to_owned());
+                }
+            };
+            entries.push(entry);
+        }
+        Credentials::new(entries).map_err(|e| format!("[tokens]: {e}"))
     }
 
     /// Reads and parses `path`, resolving relative paths against its directory.
@@ -164,6 +282,7 @@ impl ServeFile {
         let mut f: ServeFile =
             toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
+        f.dir = dir.to_owned();
         if let Some(r) = &mut f.robots {
             *r = dir.join(&*r);
         }

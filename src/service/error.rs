@@ -31,15 +31,16 @@ pub enum Error {
         /// What the request would need.
         requested: usize,
     },
-    /// Tokens are configured and the call carries none, or an unknown one.
-    #[error("missing or unknown bearer token; send `authorization: Bearer <token>`")]
-    Unauthenticated,
-    /// The token is valid but not for this robot.
-    #[error("the token is not allowed to use robot {robot:?}")]
-    PermissionDenied {
-        /// The robot asked for.
-        robot: String,
-    },
+    /// Tokens are configured and the call carries none, a malformed one, or an unknown one.
+    #[error("{0}")]
+    Unauthenticated(#[from] crate::access::token::AuthError),
+    /// The token is valid but lacks a permission on a robot (or world).
+    #[error("{0}")]
+    PermissionDenied(#[from] crate::access::Denied),
+    /// The request conflicts with the server's state: a robot's command lease held by another
+    /// session, or a world that does not admit the robot.
+    #[error("{0}")]
+    FailedPrecondition(String),
     /// Our own fault (a library error that validation should have prevented).
     #[error("internal error: {0}")]
     Internal(String),
@@ -62,8 +63,9 @@ impl From<Error> for tonic::Status {
             Error::InvalidArgument { .. } => tonic::Status::invalid_argument(msg),
             Error::NotFound { .. } => tonic::Status::not_found(msg),
             Error::ResourceExhausted { .. } => tonic::Status::resource_exhausted(msg),
-            Error::Unauthenticated => tonic::Status::unauthenticated(msg),
-            Error::PermissionDenied { .. } => tonic::Status::permission_denied(msg),
+            Error::Unauthenticated(_) => tonic::Status::unauthenticated(msg),
+            Error::PermissionDenied(_) => tonic::Status::permission_denied(msg),
+            Error::FailedPrecondition(_) => tonic::Status::failed_precondition(msg),
             Error::Internal(_) => tonic::Status::internal(msg),
         }
     }

@@ -20,16 +20,20 @@ pub mod error;
 pub mod pb;
 mod teleop;
 mod unary;
+mod worlds;
 
-use std::collections::HashMap;
 use std::future::Future;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
-use arc_swap::ArcSwap;
 use tokio::net::TcpListener;
 
 pub use error::Error;
+pub(crate) use worlds::WorldEntry;
+
+use crate::access::lease::{LeaseStore, LocalLeases};
+use crate::access::token::Credentials;
+use crate::access::{Permission, Principal, WorldAccess, WorldScope};
 
 use crate::redundancy::ResolverSettings;
 use crate::robot::{ArmModel, Catalogue};
@@ -62,25 +66,30 @@ impl Default for Limits {
     }
 }
 
-/// What a bearer token may use.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum TokenScope {
-    /// Every robot (and every world).
-    All,
-    /// Only these robots (worlds are open to any valid token).
-    Robots(Vec<String>),
-}
-
 /// Everything the service needs besides the catalogue.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ServiceConfig {
     /// Limits.
     pub limits: Limits,
-    /// Bearer tokens and their scopes. Empty: no authentication. Otherwise every call needs
-    /// `authorization: Bearer <token>` (health and reflection stay open).
-    pub tokens: HashMap<String, TokenScope>,
+    /// Bearer tokens and what they may do. Empty: no authentication (every caller may do
+    /// everything). Otherwise every call needs `authorization: Bearer <token>`; health (and
+    /// reflection, when on) stay open.
+    pub credentials: Credentials,
     /// Default resolver settings; requests override `safety_distance` and `alpha_rate`.
     pub resolver: ResolverSettings,
+    /// Serve gRPC reflection (v1 and v1alpha).
+    pub reflection: bool,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig {
+            limits: Limits::default(),
+            credentials: Credentials::default(),
+            resolver: ResolverSettings::default(),
+            reflection: true,
+        }
+    }
 }
 
 /// The server's TLS identity: a certificate chain and its private key, read from PEM files
@@ -137,48 +146,17 @@ fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
     s
 }
 
-/// One named world: the current snapshot and a writers' lock.
-#[derive(Debug, Default)]
-pub(crate) struct WorldEntry {
-    current: ArcSwap<World>,
-    write: Mutex<()>,
-}
-
-impl WorldEntry {
-    fn new(world: World) -> Self {
-        WorldEntry {
-            current: ArcSwap::from_pointee(world),
-            write: Mutex::new(()),
-        }
-    }
-
-    /// The current snapshot (lock-free).
-    pub(crate) fn load(&self) -> Arc<World> {
-        self.current.load_full()
-    }
-
-    /// Applies `change` to a copy of the current world and publishes it; the world is unchanged
-    /// when `change` fails.
-    pub(crate) fn update<T>(
-        &self,
-        change: impl FnOnce(&mut World) -> Result<T, Error>,
-    ) -> Result<(T, Arc<World>), Error> {
-        let _guard = self.write.lock().unwrap_or_else(|p| p.into_inner());
-        let mut w = World::clone(&self.current.load());
-        let t = change(&mut w)?;
-        let w = Arc::new(w);
-        self.current.store(w.clone());
-        Ok((t, w))
-    }
-}
-
 /// Shared state of the handlers.
 #[derive(Debug)]
 pub(crate) struct State {
     pub(crate) catalogue: Arc<Catalogue>,
     pub(crate) config: ServiceConfig,
-    worlds: RwLock<HashMap<String, Arc<WorldEntry>>>,
+    pub(crate) worlds: worlds::Worlds,
+    /// Command leases of exclusive robots.
+    pub(crate) leases: Arc<dyn LeaseStore>,
     sessions: AtomicUsize,
+    /// The last session id handed out.
+    session_ids: AtomicU64,
     /// The empty world used when a request names none.
     empty: Arc<World>,
     /// Turns `true` when the server begins to shut down; sessions end their streams on it.
@@ -194,52 +172,103 @@ impl State {
         })
     }
 
-    /// Checks the call's bearer token: any valid token when `robot` is `None`, else one scoped
-    /// to `robot`.
+    /// The caller of a request, from its `authorization` header.
+    ///
+    /// # Errors
+    /// [`Error::Unauthenticated`] for a missing, malformed or unknown token.
+    pub(crate) fn principal(
+        &self,
+        metadata: &tonic::metadata::MetadataMap,
+    ) -> Result<Principal, Error> {
+        let header = metadata.get("authorization").map(|v| v.as_bytes());
+        let p = self.config.credentials.authenticate(header);
+        if let Err(e) = &p {
+            tracing::info!(target: "audit", refused = %e, "unauthenticated call");
+        }
+        Ok(p?)
+    }
+
+    /// The caller, checked for `permission` on `robot`.
+    ///
+    /// # Errors
+    /// [`Error::Unauthenticated`] or [`Error::PermissionDenied`] naming the robot.
     pub(crate) fn authorize(
         &self,
         metadata: &tonic::metadata::MetadataMap,
-        robot: Option<&str>,
-    ) -> Result<(), Error> {
-        let tokens = &self.config.tokens;
-        if tokens.is_empty() {
-            return Ok(());
-        }
-        let scope = metadata
-            .get("authorization")
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
-            .and_then(|t| tokens.get(t.trim()))
-            .ok_or(Error::Unauthenticated)?;
-        match (scope, robot) {
-            (TokenScope::All, _) | (_, None) => Ok(()),
-            (TokenScope::Robots(rs), Some(r)) if rs.iter().any(|x| x == r) => Ok(()),
-            (TokenScope::Robots(_), Some(r)) => Err(Error::PermissionDenied {
-                robot: r.to_owned(),
-            }),
+        permission: Permission,
+        robot: &str,
+    ) -> Result<Principal, Error> {
+        let p = self.principal(metadata)?;
+        p.check(permission, robot).map_err(|d| self.refused(d))?;
+        Ok(p)
+    }
+
+    /// Logs a refusal on the audit target and makes it the error.
+    pub(crate) fn refused(&self, d: crate::access::Denied) -> Error {
+        tracing::info!(
+            target: "audit",
+            token = %d.principal,
+            permission = %d.permission,
+            robot = %d.robot,
+            world = d.world.as_deref().unwrap_or(""),
+            "access refused"
+        );
+        Error::PermissionDenied(d)
+    }
+
+    /// The check of `access` to world `name` of `scope` by `who`, as the registry asks it.
+    pub(crate) fn world_check<'a>(
+        &'a self,
+        who: &'a Principal,
+        access: WorldAccess,
+        name: &'a str,
+    ) -> impl Fn(&WorldScope) -> Result<(), Error> + 'a {
+        move |scope| {
+            who.check_world(access, name, scope)
+                .map_err(|d| self.refused(d))
         }
     }
 
-    pub(crate) fn world_entry(&self, name: &str) -> Result<Arc<WorldEntry>, Error> {
-        self.worlds
-            .read()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(name)
-            .cloned()
-            .ok_or_else(|| Error::NotFound {
-                kind: "world",
-                name: name.to_owned(),
-                hint: "create it with Worlds.PutWorld",
-            })
-    }
-
-    /// The snapshot of world `name`, or the empty world for `""`.
-    pub(crate) fn world(&self, name: &str) -> Result<Arc<World>, Error> {
+    /// The snapshot of world `name` for a request by `who` on `robot`: the empty world for
+    /// `""`; else a world `who` may read and that admits `robot`.
+    ///
+    /// # Errors
+    /// [`Error::NotFound`], [`Error::PermissionDenied`] or [`Error::FailedPrecondition`].
+    pub(crate) fn world_for(
+        &self,
+        who: &Principal,
+        robot: &str,
+        name: &str,
+    ) -> Result<Arc<World>, Error> {
         if name.is_empty() {
-            Ok(self.empty.clone())
-        } else {
-            Ok(self.world_entry(name)?.load())
+            return Ok(self.empty.clone());
         }
+        let entry = self.world_entry_for(who, robot, name)?;
+        Ok(entry.load())
+    }
+
+    /// [`State::world_for`], the entry itself (a session keeps it).
+    pub(crate) fn world_entry_for(
+        &self,
+        who: &Principal,
+        robot: &str,
+        name: &str,
+    ) -> Result<Arc<WorldEntry>, Error> {
+        let entry = self.worlds.get(name)?;
+        let scope = entry.scope();
+        self.world_check(who, WorldAccess::Read, name)(&scope)?;
+        if !scope.admits(robot) {
+            return Err(Error::FailedPrecondition(format!(
+                "world {name:?} belongs to robots [{}], not {robot:?}",
+                scope.robots().collect::<Vec<_>>().join(", ")
+            )));
+        }
+        Ok(entry)
+    }
+
+    /// A new session id.
+    pub(crate) fn next_session_id(&self) -> u64 {
+        self.session_ids.fetch_add(1, Ordering::Relaxed) + 1
     }
 
     /// Claims a session slot, released when the guard drops.
@@ -328,21 +357,24 @@ impl Service {
         Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
+                worlds: worlds::Worlds::new(config.limits.max_worlds),
                 config,
-                worlds: RwLock::new(HashMap::new()),
+                leases: Arc::new(LocalLeases::default()),
                 sessions: AtomicUsize::new(0),
+                session_ids: AtomicU64::new(0),
                 empty: Arc::new(World::new()),
                 shutting_down: tokio::sync::watch::Sender::new(false),
             }),
         }
     }
 
-    /// Creates or replaces the named world (e.g. from the `serve` configuration).
+    /// Creates or replaces the named world (e.g. from the `serve` configuration), belonging to
+    /// `robots` (none: every robot).
     ///
     /// # Errors
     /// [`Error::ResourceExhausted`] past the obstacle or world limits,
     /// [`Error::InvalidArgument`] for an empty name.
-    pub fn put_world(&self, name: &str, world: World) -> Result<(), Error> {
+    pub fn put_world(&self, name: &str, world: World, robots: &[String]) -> Result<(), Error> {
         if name.is_empty() {
             return Err(Error::invalid("world", "must be a non-empty name"));
         }
@@ -352,12 +384,15 @@ impl Service {
             limits.max_obstacles_per_world,
             world.scene().len(),
         )?;
-        let mut map = self.state.worlds.write().unwrap_or_else(|p| p.into_inner());
-        if !map.contains_key(name) {
-            self.state
-                .check_limit("worlds", limits.max_worlds, map.len() + 1)?;
+        for (i, r) in robots.iter().enumerate() {
+            self.state.robot(r).map_err(|_| {
+                Error::invalid(format!("robots[{i}]"), format!("unknown robot {r:?}"))
+            })?;
         }
-        map.insert(name.to_owned(), Arc::new(WorldEntry::new(world)));
+        let scope = WorldScope::new(robots.iter().cloned());
+        self.state
+            .worlds
+            .put(name, Some(scope), |_| Ok(()), || Ok(world))?;
         Ok(())
     }
 
@@ -426,8 +461,9 @@ impl Service {
                 // Registered above, so that each version lists both.
                 .include_reflection_service(false)
         };
-        let reflection_v1 = reflection().build_v1()?;
-        let reflection_v1alpha = reflection().build_v1alpha()?;
+        let on = self.state.config.reflection;
+        let reflection_v1 = on.then(|| reflection().build_v1()).transpose()?;
+        let reflection_v1alpha = on.then(|| reflection().build_v1alpha()).transpose()?;
         let h = unary::Handlers(self.state.clone());
         let t = teleop::TeleopHandler(self.state.clone());
         macro_rules! limited {
@@ -448,8 +484,8 @@ impl Service {
                 oversize_is_resource_exhausted,
             ))
             .add_service(health)
-            .add_service(reflection_v1)
-            .add_service(reflection_v1alpha)
+            .add_optional_service(reflection_v1)
+            .add_optional_service(reflection_v1alpha)
             .add_service(limited!(pb::robots_server::RobotsServer::new(h.clone())))
             .add_service(limited!(pb::kinematics_server::KinematicsServer::new(
                 h.clone()

@@ -20,9 +20,12 @@ use super::error::Error;
 use super::pb;
 use super::unary::{apply_update, positive_dt};
 use super::{SessionSlot, State, WorldEntry};
+use crate::access::lease::{Holder, Lease};
+use crate::access::{Permission, Principal, WorldAccess};
 use crate::kinematics::forward_kinematics;
 use crate::math::Pose;
 use crate::redundancy::{Command, Resolver, ResolverSettings};
+use crate::robot::CommandMode;
 use crate::world::World;
 
 /// The Teleop service.
@@ -33,19 +36,23 @@ type Out = Result<pb::TeleopResponse, Status>;
 
 /// A validated session start.
 struct Start {
+    id: u64,
+    who: Principal,
     robot: String,
     world_name: String,
     world: Arc<WorldEntry>,
     settings: ResolverSettings,
     seed: Option<crate::math::JointVector>,
+    /// The command lease of an exclusive robot.
+    lease: Option<Lease>,
 }
 
-fn validate_start(state: &State, s: &pb::SessionStart) -> Result<Start, Error> {
+fn validate_start(state: &State, who: Principal, s: &pb::SessionStart) -> Result<Start, Error> {
     let m = state.robot(&s.robot)?;
     let world = if s.world.is_empty() {
-        Arc::new(WorldEntry::new(World::new()))
+        Arc::new(WorldEntry::private(World::new()))
     } else {
-        state.world_entry(&s.world)?
+        state.world_entry_for(&who, &s.robot, &s.world)?
     };
     let settings = cv::settings(&state.config.resolver, s.options.as_ref())?;
     let seed = if s.seed.is_empty() {
@@ -54,12 +61,52 @@ fn validate_start(state: &State, s: &pb::SessionStart) -> Result<Start, Error> {
         Some(cv::joints("start.seed", m, &s.seed)?)
     };
     Ok(Start {
+        id: state.next_session_id(),
+        who,
         robot: s.robot.clone(),
         world_name: s.world.clone(),
         world,
         settings,
         seed,
+        lease: None,
     })
+}
+
+/// Takes the command lease of an exclusive robot for the session (taking it over when asked
+/// and allowed); nothing for a shared robot.
+fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), Error> {
+    if state.catalogue.command_mode(&start.robot) != CommandMode::Exclusive {
+        return Ok(());
+    }
+    if take_over {
+        start
+            .who
+            .check(Permission::TakeOver, &start.robot)
+            .map_err(|d| state.refused(d))?;
+    }
+    let holder = Holder {
+        session: start.id,
+        principal: start.who.name.clone(),
+        since: Instant::now(),
+    };
+    let previous = state.leases.holder(&start.robot);
+    let lease = state
+        .leases
+        .acquire(&start.robot, holder, take_over)
+        .map_err(|held| Error::FailedPrecondition(held.to_string()))?;
+    if let Some(p) = previous.filter(|_| take_over) {
+        tracing::info!(
+            target: "audit",
+            token = %start.who.name,
+            robot = %start.robot,
+            session = start.id,
+            from_session = p.session,
+            from_token = %p.principal,
+            "command lease taken over"
+        );
+    }
+    start.lease = Some(lease);
+    Ok(())
 }
 
 #[tonic::async_trait]
@@ -75,8 +122,7 @@ impl pb::teleop_server::Teleop for TeleopHandler {
             .map(|a| a.to_string())
             .unwrap_or_else(|| "in-process".into());
         // Any valid token to open the stream; the robot scope is checked on `start`.
-        self.0.authorize(request.metadata(), None)?;
-        let metadata = request.metadata().clone();
+        let who = self.0.principal(request.metadata())?;
         let mut inbound = request.into_inner();
         let first = inbound
             .message()
@@ -85,13 +131,25 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let Some(pb::teleop_request::Msg::Start(start)) = first.msg else {
             return Err(Error::invalid("start", "the first message must be `start`").into());
         };
-        self.0.authorize(&metadata, Some(&start.robot))?;
-        let start = validate_start(&self.0, &start)?;
+        who.check(Permission::Command, &start.robot)
+            .map_err(|d| self.0.refused(d))?;
+        let take_over = start.take_over;
+        let mut start = validate_start(&self.0, who, &start)?;
         let slot = self.0.claim_session()?;
+        take_lease(&self.0, &mut start, take_over)?;
+        let id = start.id;
         let (tx, rx) = mpsc::channel(64);
         let state = self.0.clone();
         tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
-        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+        let mut response =
+            Response::new(Box::pin(ReceiverStream::new(rx)) as Self::TeleoperateStream);
+        response.metadata_mut().insert(
+            "elbowroom-session-id",
+            id.to_string()
+                .parse()
+                .expect("a decimal number is a valid header value"),
+        );
+        Ok(response)
     }
 }
 
@@ -107,7 +165,7 @@ fn integrate_twist(current: &Pose, t: &pb::Twist, dt: f64) -> Result<Pose, Error
 
 async fn run_session(
     state: Arc<State>,
-    start: Start,
+    mut start: Start,
     mut inbound: Streaming<pb::TeleopRequest>,
     tx: mpsc::Sender<Out>,
     slot: SessionSlot,
@@ -131,7 +189,17 @@ async fn run_session(
         resolver.seed(q, start.world.load().version());
         target = Some(forward_kinematics(model, q));
     }
-    tracing::info!(robot = %start.robot, world = %start.world_name, %peer, "session start");
+    tracing::info!(
+        robot = %start.robot,
+        world = %start.world_name,
+        session = start.id,
+        token = %start.who.name,
+        lease = start.lease.is_some(),
+        %peer,
+        "session start"
+    );
+    let mut lease = start.lease.take();
+    let mut taken_by: Option<Holder> = None;
     let (mut commands, mut invalid) = (0u64, 0u64);
     let mut stop = state.shutting_down.subscribe();
     // Why a broken stream broke, for the one line that ends the session.
@@ -140,6 +208,15 @@ async fn run_session(
         let msg = tokio::select! {
             m = inbound.message() => m,
             () = tx.closed() => break "client gone",
+            by = async {
+                match lease.as_mut() {
+                    Some(l) => l.revoked().await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                taken_by = Some(by);
+                break "lease taken over";
+            }
             _ = stop.wait_for(|s| *s) => break "server shutdown",
         };
         let msg = match msg {
@@ -169,6 +246,13 @@ async fn run_session(
             Some(pb::teleop_request::Msg::Command(c)) => {
                 commands += 1;
                 let world = start.world.load();
+                if start.world.is_deleted() {
+                    let reply = world_deleted(&start.world_name, c.seq, world.version());
+                    if tx.send(Ok(reply)).await.is_err() {
+                        break "client gone";
+                    }
+                    continue;
+                }
                 let sol = match step(&mut resolver, &world, &mut target, &c) {
                     Ok((s, pose)) => pb::TeleopSolution {
                         seq: c.seq,
@@ -196,9 +280,26 @@ async fn run_session(
                 pb::teleop_response::Msg::Solution(sol)
             }
             Some(pb::teleop_request::Msg::WorldUpdate(u)) => {
-                let applied = start
-                    .world
-                    .update(|w| apply_update(w, &u, max_obstacles, "world_update."));
+                let name = start.world_name.as_str();
+                let check = state.world_check(&start.who, WorldAccess::Edit, name);
+                let applied = state.worlds.update_entry(
+                    &start.world,
+                    name,
+                    // A session's private world is its own.
+                    |scope| {
+                        if name.is_empty() {
+                            Ok(())
+                        } else {
+                            check(scope)
+                        }
+                    },
+                    |w| apply_update(w, &u, max_obstacles, "world_update."),
+                );
+                if let Ok(((), w)) = &applied
+                    && !name.is_empty()
+                {
+                    super::unary::audit_world(&start.who, "world_update", name, w.version());
+                }
                 pb::teleop_response::Msg::WorldApplied(match applied {
                     Ok(((), w)) => pb::WorldApplied {
                         version: w.version(),
@@ -227,9 +328,19 @@ async fn run_session(
             break "client gone";
         }
     };
+    if let Some(by) = taken_by {
+        let _ = tx
+            .send(Err(Status::aborted(format!(
+                "the command lease of robot {:?} was taken over by {by}",
+                start.robot
+            ))))
+            .await;
+    }
+    drop(lease);
     drop(slot);
     tracing::info!(
         robot = %start.robot,
+        session = start.id,
         %peer,
         commands,
         invalid,
@@ -238,6 +349,28 @@ async fn run_session(
         cause = cause.as_deref().unwrap_or(""),
         "session end"
     );
+}
+
+/// The answer to a command on a deleted world: nothing resolved, the stale world unused.
+fn world_deleted(world: &str, seq: u64, version: u64) -> pb::TeleopResponse {
+    pb::TeleopResponse {
+        msg: Some(pb::teleop_response::Msg::Solution(pb::TeleopSolution {
+            seq,
+            solution: Some(pb::Solution {
+                outcome: pb::Outcome::WorldDeleted as i32,
+                diagnostics: Some(pb::Diagnostics {
+                    world_version: version,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            }),
+            error: format!(
+                "world {:?} was deleted; put it again to go on",
+                cv::shorten(world)
+            ),
+            base_from_flange: None,
+        })),
+    }
 }
 
 /// The answer to a message that is not a command: like a bad command's, so the client can match

@@ -4,10 +4,11 @@ use std::sync::Arc;
 
 use tonic::{Request, Response, Status};
 
+use super::State;
 use super::convert as cv;
 use super::error::Error;
 use super::pb;
-use super::{State, WorldEntry};
+use crate::access::{Permission, Principal, WorldAccess, WorldScope};
 use crate::kinematics::{
     Branch, IkTarget, augmented_jacobian, base_from_tool, condition_number, elbow_angle,
     forward_kinematics,
@@ -17,7 +18,7 @@ use crate::redundancy::{
     ArcSet, Command, PathSettings, PlaneArcs, Resolver, joint_limit_arcs, plan_path,
     plane_safe_arcs,
 };
-use crate::robot::{ArmModel, ReferenceDirection};
+use crate::robot::{ArmModel, CommandMode, ReferenceDirection};
 use crate::world::World;
 use crate::world::environment::plane_in_base;
 
@@ -25,7 +26,7 @@ use crate::world::environment::plane_in_base;
 #[derive(Debug, Clone)]
 pub(crate) struct Handlers(pub(crate) Arc<State>);
 
-fn robot_info(m: &ArmModel) -> pb::RobotInfo {
+fn robot_info(m: &ArmModel, command: CommandMode) -> pb::RobotInfo {
     let s = m.spec();
     let r = m.link_radii();
     let map = m.joint_map();
@@ -69,6 +70,7 @@ fn robot_info(m: &ArmModel) -> pb::RobotInfo {
         }),
         joint_offset: map.offset.to_vec(),
         joint_sign: map.sign.to_vec(),
+        exclusive: command == CommandMode::Exclusive,
     }
 }
 
@@ -78,9 +80,17 @@ impl pb::robots_server::Robots for Handlers {
         &self,
         request: Request<pb::ListRobotsRequest>,
     ) -> Result<Response<pb::ListRobotsResponse>, Status> {
-        self.0.authorize(request.metadata(), None)?;
+        // A token sees the robots it may use, and no others.
+        let who = self.0.principal(request.metadata())?;
         Ok(Response::new(pb::ListRobotsResponse {
-            robots: self.0.catalogue.robots().iter().map(robot_info).collect(),
+            robots: self
+                .0
+                .catalogue
+                .robots()
+                .iter()
+                .filter(|m| who.may(Permission::Use, m.name()))
+                .map(|m| robot_info(m, self.0.catalogue.command_mode(m.name())))
+                .collect(),
         }))
     }
 
@@ -89,9 +99,13 @@ impl pb::robots_server::Robots for Handlers {
         request: Request<pb::DescribeRobotRequest>,
     ) -> Result<Response<pb::RobotInfo>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
+        self.0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
         let m = self.0.robot(&r.robot)?;
-        Ok(Response::new(robot_info(m)))
+        Ok(Response::new(robot_info(
+            m,
+            self.0.catalogue.command_mode(&r.robot),
+        )))
     }
 }
 
@@ -102,7 +116,8 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::ForwardKinematicsRequest>,
     ) -> Result<Response<pb::ForwardKinematicsResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
+        self.0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
         let m = self.0.robot(&r.robot)?;
         let limits = &self.0.config.limits;
         self.0.check_limit(
@@ -132,7 +147,8 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::InverseKinematicsRequest>,
     ) -> Result<Response<pb::InverseKinematicsResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
+        self.0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
         let m = self.0.robot(&r.robot)?;
         let pose = cv::pose("base_from_flange", r.base_from_flange.as_ref())?;
         let alpha = cv::finite("alpha", r.alpha)?;
@@ -175,7 +191,8 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::ElbowAngleRequest>,
     ) -> Result<Response<pb::ElbowAngleResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
+        self.0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
         let m = self.0.robot(&r.robot)?;
         let q = cv::joints("q", m, &r.q)?;
         Ok(Response::new(pb::ElbowAngleResponse {
@@ -188,7 +205,8 @@ impl pb::kinematics_server::Kinematics for Handlers {
         request: Request<pb::JacobianRequest>,
     ) -> Result<Response<pb::JacobianResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
+        self.0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
         let m = self.0.robot(&r.robot)?;
         let q = cv::joints("q", m, &r.q)?;
         let j = augmented_jacobian(m, &q);
@@ -206,6 +224,7 @@ impl pb::kinematics_server::Kinematics for Handlers {
 /// The model, world snapshot and settings of a redundancy request.
 fn setup<'s>(
     state: &'s State,
+    who: &Principal,
     robot: &str,
     world: &str,
     options: Option<&pb::ResolverOptions>,
@@ -218,7 +237,7 @@ fn setup<'s>(
     Error,
 > {
     let m = state.robot(robot)?;
-    let w = state.world(world)?;
+    let w = state.world_for(who, robot, world)?;
     let s = cv::settings(&state.config.resolver, options)?;
     Ok((m, w, s))
 }
@@ -230,8 +249,10 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::SafeArcsRequest>,
     ) -> Result<Response<pb::SafeArcsResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
+        let who = self
+            .0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
+        let (m, world, settings) = setup(&self.0, &who, &r.robot, &r.world, r.options.as_ref())?;
         let pose = cv::pose("base_from_flange", r.base_from_flange.as_ref())?;
         let mut out = pb::SafeArcsResponse {
             outcome: pb::Outcome::Ok as i32,
@@ -279,8 +300,10 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::ResolveRequest>,
     ) -> Result<Response<pb::ResolveResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
+        let who = self
+            .0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
+        let (m, world, settings) = setup(&self.0, &who, &r.robot, &r.world, r.options.as_ref())?;
         let command = command_in("", r.base_from_flange.as_ref(), r.dt, r.preferred_alpha)?;
         let mut resolver = resolver_from(m, settings, r.state.as_ref())?;
         let s = resolver
@@ -297,8 +320,10 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::ResolveBatchRequest>,
     ) -> Result<Response<pb::ResolveBatchResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
+        let who = self
+            .0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
+        let (m, world, settings) = setup(&self.0, &who, &r.robot, &r.world, r.options.as_ref())?;
         self.0.check_limit(
             "path length",
             self.0.config.limits.max_path_length,
@@ -336,8 +361,10 @@ impl pb::redundancy_server::Redundancy for Handlers {
         request: Request<pb::PlanPathRequest>,
     ) -> Result<Response<pb::PlanPathResponse>, Status> {
         let r = request.get_ref();
-        self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
+        let who = self
+            .0
+            .authorize(request.metadata(), Permission::Use, &r.robot)?;
+        let (m, world, settings) = setup(&self.0, &who, &r.robot, &r.world, r.options.as_ref())?;
         self.0.check_limit(
             "path length",
             self.0.config.limits.max_path_length,
@@ -458,13 +485,14 @@ pub(crate) fn apply_update(
     edit.apply(world).map_err(|e| cv::edit_error(prefix, e))
 }
 
-fn world_info(name: &str, w: &World) -> pb::WorldInfo {
+fn world_info(name: &str, w: &World, scope: &WorldScope) -> pb::WorldInfo {
     pb::WorldInfo {
         world: name.to_owned(),
         version: w.version(),
         planes: w.planes().len() as u32,
         obstacles: w.scene().len() as u32,
         geometry: None,
+        robots: scope.robots().map(str::to_owned).collect(),
     }
 }
 
@@ -474,11 +502,12 @@ impl pb::worlds_server::Worlds for Handlers {
         &self,
         request: Request<pb::PutWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
-        self.0.authorize(request.metadata(), None)?;
+        let who = self.0.principal(request.metadata())?;
         let r = request.into_inner();
         if r.world.is_empty() {
             return Err(Error::invalid("world", "must be a non-empty name").into());
         }
+        let scope = world_scope(&self.0, &r.robots)?;
         let update = pb::UpdateWorldRequest {
             world: r.world.clone(),
             add_obstacles: r.obstacles,
@@ -487,81 +516,86 @@ impl pb::worlds_server::Worlds for Handlers {
             clear_obstacles: true,
         };
         let max = self.0.config.limits.max_obstacles_per_world;
-        let existing = self
-            .0
-            .worlds
-            .read()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(&r.world)
-            .cloned();
-        let entry = match existing {
-            Some(e) => e,
-            None => {
-                // Build the first version outside the map lock, then insert.
+        let w = self.0.worlds.put(
+            &r.world,
+            scope,
+            self.0.world_check(&who, WorldAccess::Edit, &r.world),
+            || {
                 let mut w = World::new();
                 apply_update(&mut w, &update, max, "")?;
-                let mut map = self.0.worlds.write().unwrap_or_else(|p| p.into_inner());
-                if !map.contains_key(&r.world) {
-                    let n = map.len() + 1;
-                    self.0
-                        .check_limit("worlds", self.0.config.limits.max_worlds, n)?;
-                    let info = world_info(&r.world, &w);
-                    map.insert(r.world.clone(), Arc::new(WorldEntry::new(w)));
-                    return Ok(Response::new(info));
-                }
-                map[&r.world].clone()
-            }
-        };
-        let ((), w) = entry.update(|w| apply_update(w, &update, max, ""))?;
-        Ok(Response::new(world_info(&r.world, &w)))
+                Ok(w)
+            },
+        )?;
+        let entry = self.0.worlds.get(&r.world)?;
+        audit_world(&who, "put", &r.world, w.version());
+        Ok(Response::new(world_info(&r.world, &w, &entry.scope())))
     }
 
     async fn update_world(
         &self,
         request: Request<pb::UpdateWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
-        self.0.authorize(request.metadata(), None)?;
+        let who = self.0.principal(request.metadata())?;
         let r = request.get_ref();
-        let entry = self.0.world_entry(&r.world)?;
         let max = self.0.config.limits.max_obstacles_per_world;
-        let ((), w) = entry.update(|w| apply_update(w, r, max, ""))?;
-        Ok(Response::new(world_info(&r.world, &w)))
+        let entry = self.0.worlds.get(&r.world)?;
+        let ((), w) = self.0.worlds.update_entry(
+            &entry,
+            &r.world,
+            self.0.world_check(&who, WorldAccess::Edit, &r.world),
+            |w| apply_update(w, r, max, ""),
+        )?;
+        audit_world(&who, "update", &r.world, w.version());
+        Ok(Response::new(world_info(&r.world, &w, &entry.scope())))
     }
 
     async fn delete_world(
         &self,
         request: Request<pb::DeleteWorldRequest>,
     ) -> Result<Response<pb::DeleteWorldResponse>, Status> {
-        self.0.authorize(request.metadata(), None)?;
+        let who = self.0.principal(request.metadata())?;
         let name = &request.get_ref().world;
-        let removed = self
+        let version = self
             .0
             .worlds
-            .write()
-            .unwrap_or_else(|p| p.into_inner())
-            .remove(name);
-        match removed {
-            Some(_) => Ok(Response::new(pb::DeleteWorldResponse {})),
-            None => Err(Error::NotFound {
-                kind: "world",
-                name: name.clone(),
-                hint: "create it with Worlds.PutWorld",
-            }
-            .into()),
-        }
+            .delete(name, self.0.world_check(&who, WorldAccess::Edit, name))?;
+        audit_world(&who, "delete", name, version);
+        Ok(Response::new(pb::DeleteWorldResponse {}))
     }
 
     async fn get_world(
         &self,
         request: Request<pb::GetWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
-        self.0.authorize(request.metadata(), None)?;
+        let who = self.0.principal(request.metadata())?;
         let r = request.get_ref();
-        let w = self.0.world_entry(&r.world)?.load();
-        let mut info = world_info(&r.world, &w);
+        let entry = self.0.worlds.get(&r.world)?;
+        let scope = entry.scope();
+        self.0.world_check(&who, WorldAccess::Read, &r.world)(&scope)?;
+        let w = entry.load();
+        let mut info = world_info(&r.world, &w, &scope);
         if r.include_geometry {
             info.geometry = Some(cv::geometry_out(&w));
         }
         Ok(Response::new(info))
     }
+}
+
+/// A world's declared robots: each must be in the catalogue. Empty: `None` (keep an existing
+/// world's scope; a new world belongs to every robot).
+fn world_scope(state: &State, robots: &[String]) -> Result<Option<WorldScope>, Error> {
+    for (i, r) in robots.iter().enumerate() {
+        state.robot(r).map_err(|_| {
+            Error::invalid(
+                format!("robots[{i}]"),
+                format!("unknown robot {:?}", cv::shorten(r)),
+            )
+        })?;
+    }
+    Ok((!robots.is_empty()).then(|| WorldScope::new(robots.iter().cloned())))
+}
+
+/// The audit line of a world change.
+pub(crate) fn audit_world(who: &Principal, change: &str, world: &str, version: u64) {
+    tracing::info!(target: "audit", token = %who.name, change, world, version, "world changed");
 }

@@ -52,6 +52,12 @@ impl World {
         self.version
     }
 
+    /// Sets the version: a store of several worlds stamps each change with its own revision,
+    /// so that a name's versions only grow across deletes and re-creations.
+    pub fn set_version(&mut self, version: u64) {
+        self.version = version;
+    }
+
     /// Replaces the planes.
     pub fn set_planes(&mut self, planes: Vec<Plane>) {
         self.planes = planes;

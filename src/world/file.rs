@@ -43,6 +43,9 @@ pub enum WorldFileError {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct WorldToml {
+    /// The robots the world belongs to (a cell's, or one robot's); none: every robot.
+    #[serde(default)]
+    robots: Vec<String>,
     #[serde(default)]
     plane: Vec<PlaneToml>,
     #[serde(default)]
@@ -182,6 +185,23 @@ impl ObstacleToml {
 /// # Errors
 /// [`WorldFileError`] naming the file, the key and the reason.
 pub fn load_world(path: &Path) -> Result<World, WorldFileError> {
+    load_world_file(path).map(|f| f.world)
+}
+
+/// A world file's content: the world and the robots it declares it belongs to.
+#[derive(Debug, Clone)]
+pub struct WorldFile {
+    /// Planes and obstacles, world frame.
+    pub world: World,
+    /// The `robots` key: the robots of the cell the world describes (empty: every robot).
+    pub robots: Vec<String>,
+}
+
+/// [`load_world`] with the file's `robots` key.
+///
+/// # Errors
+/// As [`load_world`].
+pub fn load_world_file(path: &Path) -> Result<WorldFile, WorldFileError> {
     let text = std::fs::read_to_string(path).map_err(|source| WorldFileError::Io {
         file: path.to_owned(),
         source,
@@ -189,7 +209,7 @@ pub fn load_world(path: &Path) -> Result<World, WorldFileError> {
     let json = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("json"));
-    parse_world(&text, json, path)
+    parse_world_file(&text, json, path)
 }
 
 /// Parses a world document (`json` selects JSON, else TOML); `file` is used in messages.
@@ -197,6 +217,14 @@ pub fn load_world(path: &Path) -> Result<World, WorldFileError> {
 /// # Errors
 /// [`WorldFileError::Parse`] or [`WorldFileError::Invalid`].
 pub fn parse_world(text: &str, json: bool, file: &Path) -> Result<World, WorldFileError> {
+    parse_world_file(text, json, file).map(|f| f.world)
+}
+
+/// [`parse_world`] with the document's `robots` key.
+///
+/// # Errors
+/// As [`parse_world`].
+pub fn parse_world_file(text: &str, json: bool, file: &Path) -> Result<WorldFile, WorldFileError> {
     let parse_err = |message: String| WorldFileError::Parse {
         file: file.to_owned(),
         message,
@@ -254,7 +282,14 @@ pub fn parse_world(text: &str, json: bool, file: &Path) -> Result<World, WorldFi
         obstacles.push(Obstacle::new(name, shape, pose));
         keys.push(key);
     }
-    WorldEdit::replace_all(planes, obstacles)
+    let robots = doc.robots;
+    if let Some(r) = robots.iter().find(|r| r.is_empty() || r.as_str() == "*") {
+        return Err(invalid(
+            "robots".into(),
+            format!("{r:?} is not a robot name; leave `robots` out for a world of every robot"),
+        ));
+    }
+    let world = WorldEdit::replace_all(planes, obstacles)
         .into_world()
         .map_err(|e| match e {
             EditError::Plane { index, source } => {
@@ -263,7 +298,8 @@ pub fn parse_world(text: &str, json: bool, file: &Path) -> Result<World, WorldFi
             EditError::Obstacle { index, source, .. } => {
                 invalid(keys[index].clone(), source.to_string())
             }
-        })
+        })?;
+    Ok(WorldFile { world, robots })
 }
 
 #[cfg(test)]

@@ -20,5 +20,7 @@ pub mod file;
 pub mod spec;
 
 pub use environment::{World, min_plane_distance, plane_in_base};
-pub use file::{WorldFileError, load_world, parse_world};
+pub use file::{
+    WorldFile, WorldFileError, load_world, load_world_file, parse_world, parse_world_file,
+};
 pub use spec::{DEFAULT_SAFE_POINT, EditError, PlaneSpec, WorldEdit};
