@@ -124,6 +124,13 @@ struct ServeArgs {
     /// Runtime worker threads (default: one per core).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
     workers: Option<u16>,
+    /// Directory of the world store (overrides the configuration's `[store] dir`; default:
+    /// the platform's local data directory, e.g. ~/.local/share/elbowroom).
+    #[arg(long, value_name = "DIR", conflicts_with = "ephemeral")]
+    data_dir: Option<PathBuf>,
+    /// Keep worlds in memory only: nothing is read from or written to disk.
+    #[arg(long)]
+    ephemeral: bool,
 }
 
 #[derive(clap::Args)]
@@ -368,13 +375,38 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             format!("tokens [{}]", token_names.join(", "))
         }
     );
-    let service = Service::new(cat, config);
+    let service = if a.ephemeral || file.store.ephemeral == Some(true) {
+        Service::new(cat, config)
+    } else {
+        let dir = match a.data_dir.or(file.store.dir.clone()) {
+            Some(d) => d,
+            None => elbowroom::service::store::default_data_dir().ok_or(
+                "no local data directory on this platform: give --data-dir DIR or --ephemeral",
+            )?,
+        };
+        let store = elbowroom::service::store::RedbStore::open(&dir).map_err(|e| e.to_string())?;
+        Service::with_store(cat, config, std::sync::Arc::new(store)).map_err(|e| e.to_string())?
+    };
+    // World files seed names the store does not hold yet; a stored world (changed over gRPC
+    // since, perhaps) is never overwritten by its file.
     for (name, path) in &file.worlds {
+        if service.has_world(name) {
+            tracing::info!(
+                world = %name,
+                file = %path.display(),
+                "world kept as stored; its file seeds only a store without it"
+            );
+            continue;
+        }
         let f = load_world_file(path).map_err(|e| e.to_string())?;
         service
             .put_world(name, f.world, &f.robots)
             .map_err(|e| format!("world {name:?}: {e}"))?;
     }
+    let store_line = match service.store_location() {
+        Some(l) => format!("worlds stored in {l}"),
+        None => "worlds in memory only (--ephemeral)".to_owned(),
+    };
     let rt = runtime(a.workers)?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&addr)
@@ -396,7 +428,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             ),
             None => tracing::info!(%bound, "elbowroom serving (plaintext)"),
         }
-        tracing::info!("{summary}");
+        tracing::info!("{summary}; {store_line}");
         service
             .serve_with_tls(listener, tls, shutdown_signal())
             .await

@@ -220,7 +220,7 @@ fn the_independent_distances_agree_on_shapes_two_of_them_describe() {
 /// A world holding every entity kind: two planes given by normals of random length (0.1–10),
 /// two through three points (one naming its safe point, one leaving the world origin safe),
 /// and one obstacle of each kind at a random rotated pose within a metre of the origin.
-fn every_kind(rng: &mut Rng) -> RawWorld {
+pub(crate) fn every_kind(rng: &mut Rng) -> RawWorld {
     let mut planes = Vec::new();
     for _ in 0..2 {
         let u = rng.direction();

@@ -1202,7 +1202,7 @@ fn serve_subcommand_reports_tls_misconfiguration() {
     let (dir, _pem, cert, _key) = self_signed_localhost("cli");
     let run = |args: &[&std::ffi::OsStr]| {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
-            .args(["serve", "--addr", "127.0.0.1:0"])
+            .args(["serve", "--addr", "127.0.0.1:0", "--ephemeral"])
             .args(args)
             .output()
             .unwrap();

@@ -11,6 +11,7 @@
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
 //!   changes, and reports every outcome honestly; the paper demo's rows are safe.
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
+//! - `store`: the durable world store across restarts and `kill -9`, through the binary.
 //! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0`.
 
 mod util;
@@ -25,3 +26,4 @@ mod path;
 mod resolver;
 mod service;
 mod singularities;
+mod store;

@@ -103,6 +103,12 @@ impl Plane {
         if norm <= DEGENERATE_TOL {
             return Err(PlaneError::ZeroNormal { norm });
         }
+        // A normal that is already unit to rounding is kept bit for bit: normalising is then
+        // idempotent, so a plane read back (GetWorld, the world store) and given again is the
+        // same plane, not one an ulp away.
+        if (normal.norm_squared() - 1.0).abs() <= 4.0 * Real::EPSILON {
+            return Ok(Plane { normal, offset });
+        }
         Ok(Plane {
             normal: normal / norm,
             offset: offset / norm,
@@ -687,5 +693,26 @@ mod tests {
             plane_safe_arcs(&model, &circle, Vec3::zeros(), &[], 0.0),
             Ok(PlaneArcs::Arcs(ArcSet::full()))
         );
+    }
+
+    #[test]
+    fn normalising_is_idempotent_bit_for_bit() {
+        let mut rng = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as Real / (1u64 << 53) as Real * 2.0 - 1.0
+        };
+        for _ in 0..10_000 {
+            let n = Vec3::new(next(), next(), next()) * 7.0;
+            if n.norm() < 1e-3 {
+                continue;
+            }
+            let once = Plane::new(n, next()).unwrap();
+            let twice = Plane::new(*once.normal(), once.offset()).unwrap();
+            assert_eq!(once, twice);
+            assert!((once.normal().norm() - 1.0).abs() < 1e-15);
+        }
     }
 }

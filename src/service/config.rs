@@ -29,6 +29,10 @@
 //! [tokens]                         # short form: clear token = robots, with use, command,
 //! "s3cret-admin" = ["*"]           # take_over and edit_world ("*": admin)
 //!
+//! [store]                         # where worlds are kept (durable; changes survive restarts)
+//! dir = "data"                    # default: the platform's local data directory
+//! # ephemeral = true              # memory only
+//!
 //! [tls]                           # both or neither; none: plaintext
 //! cert = "server.pem"             # PEM certificate chain, leaf first
 //! key = "server.key"              # PEM private key (PKCS#8, PKCS#1 or SEC1)
@@ -71,6 +75,19 @@ pub struct ServeFile {
     /// TLS certificate and key files.
     #[serde(default)]
     pub tls: TlsFile,
+    /// Where worlds are kept.
+    #[serde(default)]
+    pub store: StoreFile,
+}
+
+/// `[store]`: the world store.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StoreFile {
+    /// Its directory (relative to the file); default: the platform's local data directory.
+    pub dir: Option<PathBuf>,
+    /// `true`: worlds in memory only.
+    pub ephemeral: Option<bool>,
 }
 
 /// `[tls]`: PEM files of the server's identity; both or neither.
@@ -289,7 +306,10 @@ impl ServeFile {
         for p in f.worlds.values_mut() {
             *p = dir.join(&*p);
         }
-        for p in [&mut f.tls.cert, &mut f.tls.key].into_iter().flatten() {
+        for p in [&mut f.tls.cert, &mut f.tls.key, &mut f.store.dir]
+            .into_iter()
+            .flatten()
+        {
             *p = dir.join(&*p);
         }
         Ok(f)

@@ -41,6 +41,9 @@ pub enum Error {
     /// session, or a world that does not admit the robot.
     #[error("{0}")]
     FailedPrecondition(String),
+    /// A resource the server depends on is not available (the world store).
+    #[error("{0}")]
+    Unavailable(String),
     /// Our own fault (a library error that validation should have prevented).
     #[error("internal error: {0}")]
     Internal(String),
@@ -66,6 +69,7 @@ impl From<Error> for tonic::Status {
             Error::Unauthenticated(_) => tonic::Status::unauthenticated(msg),
             Error::PermissionDenied(_) => tonic::Status::permission_denied(msg),
             Error::FailedPrecondition(_) => tonic::Status::failed_precondition(msg),
+            Error::Unavailable(_) => tonic::Status::unavailable(msg),
             Error::Internal(_) => tonic::Status::internal(msg),
         }
     }

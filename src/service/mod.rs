@@ -18,6 +18,7 @@ pub mod config;
 pub mod convert;
 pub mod error;
 pub mod pb;
+pub mod store;
 mod teleop;
 mod unary;
 mod worlds;
@@ -352,12 +353,62 @@ pub struct Service {
 }
 
 impl Service {
-    /// A service over `catalogue` with `config`.
+    /// A service over `catalogue` with `config`, its worlds in memory only (lost when the
+    /// process ends).
     pub fn new(catalogue: Catalogue, config: ServiceConfig) -> Self {
+        Self::build(catalogue, config, None)
+    }
+
+    /// A service whose worlds live in `store`: what it holds is loaded now, and every change
+    /// is durable in it before it is acknowledged.
+    ///
+    /// # Errors
+    /// [`Error::Unavailable`] when the store cannot be read, [`Error::Internal`] naming a stored
+    /// world that no longer builds.
+    pub fn with_store(
+        catalogue: Catalogue,
+        config: ServiceConfig,
+        store: Arc<dyn store::WorldStore>,
+    ) -> Result<Self, Error> {
+        let snapshot = store
+            .load()
+            .map_err(|e| Error::Unavailable(e.to_string()))?;
+        let service = Self::build(catalogue, config, Some(store));
+        service.state.worlds.restore(snapshot, |stored| {
+            let u = pb::UpdateWorldRequest {
+                planes: stored.geometry.clone().unwrap_or_default().planes,
+                add_obstacles: stored.geometry.clone().unwrap_or_default().obstacles,
+                replace_planes: true,
+                clear_obstacles: true,
+                ..Default::default()
+            };
+            let mut w = World::new();
+            // What was acknowledged is kept even if a limit was lowered since.
+            unary::apply_update(&mut w, &u, usize::MAX, "")?;
+            Ok(w)
+        })?;
+        Ok(service)
+    }
+
+    /// Whether a live world called `name` exists.
+    pub fn has_world(&self, name: &str) -> bool {
+        self.state.worlds.get(name).is_ok()
+    }
+
+    /// Where the worlds are kept: the store's location, or `None` in memory.
+    pub fn store_location(&self) -> Option<String> {
+        self.state.worlds.store_location()
+    }
+
+    fn build(
+        catalogue: Catalogue,
+        config: ServiceConfig,
+        store: Option<Arc<dyn store::WorldStore>>,
+    ) -> Self {
         Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
-                worlds: worlds::Worlds::new(config.limits.max_worlds),
+                worlds: worlds::Worlds::new(config.limits.max_worlds, store),
                 config,
                 leases: Arc::new(LocalLeases::default()),
                 sessions: AtomicUsize::new(0),

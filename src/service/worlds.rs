@@ -17,6 +17,8 @@ use std::sync::{Arc, Mutex, RwLock};
 use arc_swap::ArcSwap;
 
 use super::Error;
+use super::convert as cv;
+use super::store::{Snapshot, StoredWorld, WorldStore};
 use crate::access::WorldScope;
 use crate::world::World;
 
@@ -61,6 +63,8 @@ pub(crate) struct Worlds {
     map: RwLock<HashMap<String, Arc<WorldEntry>>>,
     revision: AtomicU64,
     max_worlds: usize,
+    /// Where changes are made durable before they are published; `None`: memory only.
+    store: Option<Arc<dyn WorldStore>>,
 }
 
 fn not_found(name: &str) -> Error {
@@ -73,12 +77,65 @@ fn not_found(name: &str) -> Error {
 
 impl Worlds {
     /// An empty registry holding at most `max_worlds` live worlds.
-    pub(crate) fn new(max_worlds: usize) -> Self {
+    pub(crate) fn new(max_worlds: usize, store: Option<Arc<dyn WorldStore>>) -> Self {
         Worlds {
             map: RwLock::new(HashMap::new()),
             revision: AtomicU64::new(0),
             max_worlds,
+            store,
         }
+    }
+
+    /// Where the worlds are kept, for the start-up line: the store's location, or `None`.
+    pub(crate) fn store_location(&self) -> Option<String> {
+        self.store.as_ref().map(|s| s.location())
+    }
+
+    /// Fills an empty registry from a store's snapshot, each world rebuilt by `build` (the one
+    /// constructor every door uses); nothing is written back.
+    ///
+    /// # Errors
+    /// The first world `build` refuses, named.
+    pub(crate) fn restore(
+        &self,
+        snapshot: Snapshot,
+        build: impl Fn(&StoredWorld) -> Result<World, Error>,
+    ) -> Result<(), Error> {
+        let mut map = self.map.write().unwrap_or_else(|p| p.into_inner());
+        let mut revision = snapshot.revision;
+        for (name, stored) in &snapshot.worlds {
+            let mut w = build(stored).map_err(|e| {
+                Error::Internal(format!("stored world {name:?} cannot be rebuilt: {e}"))
+            })?;
+            w.set_version(stored.version);
+            revision = revision.max(stored.version);
+            map.insert(
+                name.clone(),
+                Arc::new(WorldEntry {
+                    current: ArcSwap::from_pointee(w),
+                    scope: ArcSwap::from_pointee(WorldScope::new(stored.robots.iter().cloned())),
+                    ..WorldEntry::default()
+                }),
+            );
+        }
+        self.revision.fetch_max(revision, Ordering::AcqRel);
+        Ok(())
+    }
+
+    /// Makes `world` durable as `name` (nothing for an unnamed private world or without a
+    /// store).
+    fn persist(&self, name: &str, world: &World, scope: &WorldScope) -> Result<(), Error> {
+        let (Some(store), false) = (&self.store, name.is_empty()) else {
+            return Ok(());
+        };
+        let record = StoredWorld {
+            version: world.version(),
+            robots: scope.robots().map(str::to_owned).collect(),
+            geometry: Some(cv::geometry_out(world)),
+        };
+        store
+            .put(name, &record)
+            .map_err(|e| Error::Unavailable(e.to_string()))
     }
 
     fn next_revision(&self) -> u64 {
@@ -161,6 +218,11 @@ impl Worlds {
             }
         };
         world.set_version(self.next_revision());
+        if let Err(e) = self.persist(name, &world, &new) {
+            drop(_guard);
+            self.forget_if_unborn(name, &entry);
+            return Err(e);
+        }
         let world = Arc::new(world);
         entry.current.store(world.clone());
         entry.scope.store(Arc::new(new));
@@ -200,6 +262,7 @@ impl Worlds {
         let mut w = World::clone(&entry.current.load());
         let t = change(&mut w)?;
         w.set_version(self.next_revision());
+        self.persist(name, &w, &entry.scope())?;
         let w = Arc::new(w);
         entry.current.store(w.clone());
         Ok((t, w))
@@ -222,10 +285,16 @@ impl Worlds {
                 return Err(not_found(name));
             }
             authorize(&entry.scope())?;
+            let revision = self.next_revision();
+            if let Some(store) = &self.store {
+                store
+                    .delete(name, revision)
+                    .map_err(|e| Error::Unavailable(e.to_string()))?;
+            }
             entry.deleted.store(true, Ordering::Release);
             // The geometry goes now; a session holding the tombstone sees it deleted.
             let mut empty = World::new();
-            empty.set_version(self.next_revision());
+            empty.set_version(revision);
             entry.current.store(Arc::new(empty));
         }
         let revision = entry.load().version();
@@ -254,7 +323,7 @@ mod tests {
 
     #[test]
     fn versions_only_grow_across_delete_and_put_and_sessions_see_both() {
-        let worlds = Worlds::new(4);
+        let worlds = Worlds::new(4, None);
         let v1 = worlds.put("cell", None, open, one_plane).unwrap().version();
         let held = worlds.get("cell").unwrap();
         let (_, w2) = worlds
@@ -285,7 +354,7 @@ mod tests {
 
     #[test]
     fn refused_puts_change_nothing_and_the_limit_counts_live_worlds() {
-        let worlds = Worlds::new(1);
+        let worlds = Worlds::new(1, None);
         let deny = |_: &WorldScope| Err(Error::invalid("x", "no"));
         assert!(worlds.put("a", None, deny, one_plane).is_err());
         assert!(worlds.get("a").is_err());

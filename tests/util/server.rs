@@ -150,13 +150,22 @@ pub(crate) fn start(robot: &str, world: &str, seed: &[f64]) -> pb::SessionStart 
     }
 }
 
-/// `elbowroom serve --addr 127.0.0.1:0 --config CFG` as a child process, and the address it
-/// prints.
+/// `elbowroom serve --addr 127.0.0.1:0 --ephemeral --config CFG` as a child process, and the
+/// address it prints.
 pub(crate) fn spawn_serve(cfg: &std::path::Path) -> (std::process::Child, String) {
+    spawn_serve_with(cfg, &["--ephemeral"])
+}
+
+/// `elbowroom serve --addr 127.0.0.1:0 --config CFG ARGS…`, and the address it prints.
+pub(crate) fn spawn_serve_with(
+    cfg: &std::path::Path,
+    args: &[&str],
+) -> (std::process::Child, String) {
     use std::io::BufRead as _;
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_elbowroom"))
         .args(["serve", "--addr", "127.0.0.1:0", "--config"])
         .arg(cfg)
+        .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
