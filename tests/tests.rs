@@ -21,5 +21,6 @@ mod fk_reference;
 mod ik_round_trip;
 mod path;
 mod resolver;
+mod robust;
 mod service;
 mod singularities;

@@ -282,25 +282,39 @@ impl State {
 /// HTTP/2 connection flow-control window of the server, bytes (see [`Service::serve`]).
 const CONNECTION_WINDOW: u32 = 32 << 20;
 
-/// tonic refuses a request message above the decoding limit with `OUT_OF_RANGE`; the API (like
-/// grpc-go and grpc-core) reports it as `RESOURCE_EXHAUSTED`. This rewrites the trailers-only
-/// answer of such a refusal (a unary call, or a stream's first message); a Teleoperate session
-/// that receives one later ends its stream with `RESOURCE_EXHAUSTED` itself.
-fn oversize_is_resource_exhausted<B>(
+/// Rewrites the trailers-only answer of a call tonic refused before any handler ran (a unary
+/// request, or a stream's first message) to the code the API promises:
+///
+/// - a message above the decoding limit is `OUT_OF_RANGE` in tonic; the API (like grpc-go and
+///   grpc-core) reports it as `RESOURCE_EXHAUSTED`;
+/// - a message that is not valid protobuf is `INTERNAL` in tonic; it is the client's fault, so
+///   `INVALID_ARGUMENT` (the message already names the field that could not be decoded).
+///
+/// A Teleoperate session that receives either later ends its stream with the same code itself.
+fn honest_refusals<B>(
     mut res: tonic::codegen::http::Response<B>,
 ) -> tonic::codegen::http::Response<B> {
     let h = res.headers_mut();
-    let oversize = h.get("grpc-status").is_some_and(|v| v == "11")
-        && h.get("grpc-message")
+    let message = || {
+        h.get("grpc-message")
             .and_then(|v| v.to_str().ok())
             // grpc-message is percent-encoded; tonic encodes spaces too.
-            .is_some_and(|m| m.replace("%20", " ").contains("message length too large"));
-    if oversize {
-        let code = (tonic::Code::ResourceExhausted as i32).to_string();
+            .map(|m| m.replace("%20", " "))
+            .unwrap_or_default()
+    };
+    let code = match h.get("grpc-status").and_then(|v| v.to_str().ok()) {
+        Some("11") if message().contains("message length too large") => {
+            Some(tonic::Code::ResourceExhausted)
+        }
+        Some("13") if message().starts_with("failed to decode Protobuf message") => {
+            Some(tonic::Code::InvalidArgument)
+        }
+        _ => None,
+    };
+    if let Some(code) = code {
         h.insert(
             "grpc-status",
-            code.parse()
-                .expect("a decimal number is a valid header value"),
+            tonic::codegen::http::HeaderValue::from(code as i32),
         );
     }
     res
@@ -444,9 +458,7 @@ impl Service {
             // after ~170 frames (found with bench-client, 32 streams at 1 kHz). A 32 MiB
             // connection window raises the budget to 16 MiB: ~100 000 buffered commands.
             .initial_connection_window_size(Some(CONNECTION_WINDOW))
-            .layer(tower::util::MapResponseLayer::new(
-                oversize_is_resource_exhausted,
-            ))
+            .layer(tower::util::MapResponseLayer::new(honest_refusals))
             .add_service(health)
             .add_service(reflection_v1)
             .add_service(reflection_v1alpha)

@@ -90,7 +90,22 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let slot = self.0.claim_session()?;
         let (tx, rx) = mpsc::channel(64);
         let state = self.0.clone();
-        tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
+        let last_word = tx.clone();
+        let session = tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
+        // Should the session task panic (a bug: no request reaches a panic by design), its slot
+        // is freed as it unwinds and the stream ends with INTERNAL rather than a silent OK.
+        tokio::spawn(async move {
+            if let Err(e) = session.await
+                && e.is_panic()
+            {
+                tracing::error!("session task panicked");
+                let _ = last_word
+                    .send(Err(Status::internal(
+                        "internal error: the session failed; its last answer stands, start a new session",
+                    )))
+                    .await;
+            }
+        });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 }
@@ -115,9 +130,15 @@ async fn run_session(
 ) {
     let began = Instant::now();
     let catalogue = state.catalogue.clone();
-    let model = catalogue
-        .get(&start.robot)
-        .expect("the robot was looked up when the session started");
+    // The catalogue is immutable, so this is the model `validate_start` found.
+    let Ok(model) = catalogue.get(&start.robot) else {
+        let _ = tx
+            .send(Err(
+                Error::Internal("the session's robot is gone".into()).into()
+            ))
+            .await;
+        return;
+    };
     let max_obstacles = state.config.limits.max_obstacles_per_world;
     let mut resolver = match Resolver::new(model, start.settings.clone()) {
         Ok(r) => r,
@@ -162,7 +183,16 @@ async fn run_session(
                     root = c;
                 }
                 cause = Some(root.to_string());
-                break "client error";
+                // Every message before this one has been answered; the stream cannot go on (the
+                // decoder does not resume), so it ends with the reason: INVALID_ARGUMENT for a
+                // message that is not valid protobuf, else the transport's own status (the
+                // client may be gone, and then nobody reads it).
+                let _ = tx.send(Err(super::error::receive_status(&e))).await;
+                break if super::error::is_decode_error(&e) {
+                    "malformed message"
+                } else {
+                    "client error"
+                };
             }
         };
         let reply = match msg.msg {
@@ -227,6 +257,14 @@ async fn run_session(
             break "client gone";
         }
     };
+    if end_reason == "server shutdown" {
+        // A stream the server ends is never OK: the client must know no more answers come.
+        let _ = tx
+            .send(Err(Status::unavailable(
+                "server shutting down: the session is closed; the robot holds its last commanded configuration, reconnect to continue",
+            )))
+            .await;
+    }
     drop(slot);
     tracing::info!(
         robot = %start.robot,
