@@ -15,6 +15,8 @@ use std::time::Instant;
 #[derive(Debug, Clone, Default)]
 pub struct Cancel {
     flag: Option<Arc<AtomicBool>>,
+    /// A parent's flag: cancelling the parent cancels this token too (not the reverse).
+    parent: Option<Arc<AtomicBool>>,
     deadline: Option<Instant>,
 }
 
@@ -28,7 +30,19 @@ impl Cancel {
     pub fn new() -> Self {
         Cancel {
             flag: Some(Arc::new(AtomicBool::new(false))),
+            parent: None,
             deadline: None,
+        }
+    }
+
+    /// A fresh token that is also cancelled when this one is (its own cancellation does not
+    /// reach this one). It keeps this token's deadline. A child of a child only follows its
+    /// own parent's flag.
+    pub fn child(&self) -> Self {
+        Cancel {
+            flag: Some(Arc::new(AtomicBool::new(false))),
+            parent: self.flag.clone(),
+            deadline: self.deadline,
         }
     }
 
@@ -54,12 +68,17 @@ impl Cancel {
         {
             return true;
         }
+        if let Some(f) = &self.parent
+            && f.load(Ordering::Acquire)
+        {
+            return true;
+        }
         self.deadline.is_some_and(|d| Instant::now() >= d)
     }
 
     /// Whether this token can ever be cancelled.
     pub fn can_cancel(&self) -> bool {
-        self.flag.is_some() || self.deadline.is_some()
+        self.flag.is_some() || self.parent.is_some() || self.deadline.is_some()
     }
 }
 
@@ -80,6 +99,13 @@ mod tests {
         assert!(!b.is_cancelled());
         a.cancel();
         assert!(b.is_cancelled());
+        let parent = Cancel::new();
+        let child = parent.child();
+        child.cancel();
+        assert!(!parent.is_cancelled());
+        let child = parent.child();
+        parent.cancel();
+        assert!(child.is_cancelled());
         let never = Cancel::never();
         never.cancel();
         assert!(!never.is_cancelled() && !never.can_cancel());

@@ -331,11 +331,12 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         max_obstacles_per_world: a.max_obstacles,
         max_path_length: a.max_path_length,
         max_message_bytes: a.max_message_bytes,
-        max_worlds: None,
+        ..LimitsFile::default()
     };
     let mut config = ServiceConfig {
         limits: flags.apply(file.limits.apply(Default::default())),
         tokens: file.token_scopes(),
+        timeouts: file.timeouts.apply(Default::default())?,
         ..ServiceConfig::default()
     };
     if let Some(d) = file.resolver.safety_distance {

@@ -62,7 +62,9 @@ pub mod elbow;
 pub mod path;
 
 pub use elbow::{ElbowProblem, ElbowQp, LinearRow, QpSettings, QpSolution, solve_elbow_qp};
-pub use path::{PathProblem, PathQpSettings, PathSolution, solve_path_qp};
+pub use path::{
+    PathProblem, PathQpSettings, PathSolution, solve_path_qp, solve_path_qp_cancellable,
+};
 
 use clarabel::algebra::{CscMatrix, TriangularMatrixChecks};
 use clarabel::solver::{

@@ -5,6 +5,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::IPSolver;
 
 use super::{QpError, QpStatus, SolverSettings, bad_settings, build_solver, check_regularisation};
+use crate::cancel::Cancel;
 use crate::math::Real;
 
 /// Settings of the path QP ([`solve_path_qp`]). Weights are per rad².
@@ -350,11 +351,28 @@ pub fn solve_path_qp(
     settings: &PathQpSettings,
     problem: &PathProblem<'_>,
 ) -> Result<PathSolution, QpError> {
+    solve_path_qp_cancellable(settings, problem, &Cancel::never())
+}
+
+/// [`solve_path_qp`] that stops between interior-point iterations once `cancel` is cancelled
+/// (status [`QpStatus::NotSolved`]); the caller tells a stop from a failure by asking `cancel`.
+///
+/// # Errors
+/// As [`solve_path_qp`].
+pub fn solve_path_qp_cancellable(
+    settings: &PathQpSettings,
+    problem: &PathProblem<'_>,
+    cancel: &Cancel,
+) -> Result<PathSolution, QpError> {
     settings.validate()?;
     problem.validate(settings)?;
     let (p, q) = path_objective(settings, problem);
     let (a, b) = path_constraints(problem);
     let mut solver = build_solver(&p, &q, &a, &b, settings.solver)?;
+    if cancel.can_cancel() {
+        let cancel = cancel.clone();
+        solver.set_termination_callback(move |_| cancel.is_cancelled());
+    }
     solver.solve();
     let sol = &solver.solution;
     let status = QpStatus::from(sol.status);

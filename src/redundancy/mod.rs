@@ -20,7 +20,9 @@ pub use joint_limits::{
     JointLimitArcs, JointLimitError, JointLimitSettings, joint_limit_arcs, joint_limit_arcs_all,
     joint_limit_detail,
 };
-pub use path::{PathPlan, PathSettings, Waypoint, plan_path};
+pub use path::{
+    PathPlan, PathSettings, PlanError, PlanStage, Progress, Waypoint, plan_path, plan_path_with,
+};
 pub use planes::{FixedPoint, Plane, PlaneArcs, PlaneError, Violation, plane_arc, plane_safe_arcs};
 pub use resolver::{
     Command, Diagnostics, MinClearance, Outcome, ResolveError, Resolver, ResolverSettings,

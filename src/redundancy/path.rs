@@ -15,9 +15,10 @@
 //! `c_k = α̂_k − T_k(α̂_{k−1})` is the corridor's own step and g_k = T_k′(α̂_{k−1}). The reported
 //! α_E of every waypoint stays in the robot's reference.
 
+use crate::cancel::{Cancel, Cancelled};
 use crate::kinematics::{Branch, IkTarget};
 use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
-use crate::qp::{PathProblem, PathQpSettings, QpStatus, solve_path_qp};
+use crate::qp::{PathProblem, PathQpSettings, QpStatus, solve_path_qp_cancellable};
 use crate::redundancy::continuity::{Transfer, elbow_step_bound};
 use crate::redundancy::joint_limits::joint_limit_arcs;
 use crate::redundancy::resolver::{
@@ -81,6 +82,38 @@ pub struct PathPlan {
 
 const NONE: u32 = u32::MAX;
 
+/// Why [`plan_path_with`] returned no plan.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// Invalid settings or a non-finite pose or `dt`.
+    #[error(transparent)]
+    Invalid(#[from] ResolveError),
+    /// The [`Cancel`] token was cancelled (or its deadline passed) before the plan was done.
+    #[error(transparent)]
+    Cancelled(#[from] Cancelled),
+}
+
+/// The planner's stages, as reported to a progress callback of [`plan_path_with`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanStage {
+    /// Reach, planes and the hand link, per waypoint.
+    Prepare,
+    /// The feasible elbow-angle samples, per waypoint.
+    Sample,
+    /// The dynamic programme, per waypoint.
+    Corridor,
+    /// The path QP and the exact checks, per waypoint of each segment.
+    Smooth,
+}
+
+/// How often (in loop iterations of a few microseconds each) the planner asks its [`Cancel`]:
+/// often enough to stop within a fraction of a millisecond of CPU, rarely enough to cost nothing.
+const CANCEL_EVERY: usize = 64;
+
+/// Progress reported to [`plan_path_with`]'s callback: the stage and the waypoints done of
+/// the total (called at most every [`CANCEL_EVERY`] waypoints).
+pub type Progress<'a> = &'a mut dyn FnMut(PlanStage, usize, usize);
+
 /// Waypoints probed when choosing the path's branch.
 const BRANCH_PROBES: usize = 32;
 
@@ -128,25 +161,73 @@ pub fn plan_path(
     path: &PathSettings,
     start: Option<&JointVector>,
 ) -> Result<PathPlan, ResolveError> {
+    match plan_path_with(
+        model,
+        world,
+        commands,
+        settings,
+        path,
+        start,
+        &Cancel::never(),
+        &mut |_, _, _| {},
+    ) {
+        Ok(p) => Ok(p),
+        Err(PlanError::Invalid(e)) => Err(e),
+        // A token that is never cancelled cannot stop the plan.
+        Err(PlanError::Cancelled(c)) => Err(ResolveError::Request(c.to_string())),
+    }
+}
+
+/// [`plan_path`] that stops early when `cancel` is cancelled or its deadline passes (checked
+/// every few hundred microseconds of work, also inside the path QP's iterations) and reports
+/// its progress to `progress`.
+///
+/// Memory is linear in the waypoints: per waypoint and sample it keeps a feasibility flag and
+/// a 16-bit back-pointer of the dynamic programme (3 bytes), plus a few hundred bytes per
+/// waypoint (its IK target and safe set); the programme's costs are kept for two waypoints only.
+///
+/// # Errors
+/// [`PlanError::Invalid`] as [`plan_path`]; [`PlanError::Cancelled`] when stopped.
+#[allow(clippy::too_many_arguments)]
+pub fn plan_path_with(
+    model: &ArmModel,
+    world: &World,
+    commands: &[(Pose, Real)],
+    settings: &ResolverSettings,
+    path: &PathSettings,
+    start: Option<&JointVector>,
+    cancel: &Cancel,
+    progress: Progress<'_>,
+) -> Result<PathPlan, PlanError> {
+    let check = |i: usize| {
+        if i.is_multiple_of(CANCEL_EVERY) && cancel.is_cancelled() {
+            Err(Cancelled)
+        } else {
+            Ok(())
+        }
+    };
     settings.validate()?;
     if path.samples < 8 || path.samples > 1 << 16 {
         return Err(ResolveError::Setting {
             name: "samples",
             value: path.samples as Real,
             reason: "must be in [8, 65536]",
-        });
+        }
+        .into());
     }
     path.qp.validate().map_err(ResolveError::from)?;
     for (i, (pose, dt)) in commands.iter().enumerate() {
         if !pose.to_homogeneous().iter().all(|x| x.is_finite()) {
             return Err(ResolveError::Request(format!(
                 "waypoint {i}: pose has a non-finite entry"
-            )));
+            ))
+            .into());
         }
         if i > 0 && !(dt.is_finite() && *dt > 0.0) {
             return Err(ResolveError::Request(format!(
                 "waypoint {i}: dt = {dt} s must be finite and > 0"
-            )));
+            ))
+            .into());
         }
     }
     let n = commands.len();
@@ -159,17 +240,22 @@ pub fn plan_path(
     let mut buf = Vec::new();
 
     // 1. Per waypoint: reach, planes, the fixed hand link.
-    let prepared: Vec<Prepared> = commands
-        .iter()
-        .map(|(pose, _)| {
+    let mut prepared: Vec<Prepared> = Vec::with_capacity(n);
+    for (i, (pose, _)) in commands.iter().enumerate() {
+        check(i)?;
+        if i.is_multiple_of(CANCEL_EVERY) {
+            progress(PlanStage::Prepare, i, n);
+        }
+        prepared.push({
             let tool = (pose * model.flange_from_tool()).translation.vector;
             let Ok(target) = IkTarget::new(model, pose) else {
-                return Prepared {
+                prepared.push(Prepared {
                     target: None,
                     tool,
                     fixed_unsafe: false,
                     plane_set: ArcSet::empty(),
-                };
+                });
+                continue;
             };
             let (fixed_unsafe, plane_set) =
                 match plane_safe_arcs(model, &target.circle, tool, &planes, d_min) {
@@ -192,8 +278,8 @@ pub fn plan_path(
                 fixed_unsafe: fixed_unsafe || hand_unsafe,
                 plane_set,
             }
-        })
-        .collect();
+        });
+    }
 
     // 2. The branch: the start's, or the one with the most waypoints that have a safe set,
     // judged on at most BRANCH_PROBES evenly spaced waypoints (each probe costs eight
@@ -224,15 +310,16 @@ pub fn plan_path(
             best.0
         }
     };
-    let safe: Vec<Option<ArcSet>> = prepared
-        .iter()
-        .map(|p| match (&p.target, p.fixed_unsafe) {
+    let mut safe: Vec<Option<ArcSet>> = Vec::with_capacity(n);
+    for (i, p) in prepared.iter().enumerate() {
+        check(i)?;
+        safe.push(match (&p.target, p.fixed_unsafe) {
             (Some(t), false) => Some(p.plane_set.intersection(
                 &joint_limit_arcs(model, t, branch, &settings.joint_limits).unwrap_or_default(),
             )),
             _ => None,
-        })
-        .collect();
+        });
+    }
 
     // 3. The continuity map between consecutive reachable waypoints, and each waypoint's sample
     // origin carried along it (so the grid turns with the reference direction).
@@ -265,10 +352,18 @@ pub fn plan_path(
     // 4. Feasible samples.
     let mut feasible = vec![false; n * k];
     for i in 0..n {
+        check(i)?;
+        if i.is_multiple_of(CANCEL_EVERY) {
+            progress(PlanStage::Sample, i, n);
+        }
         let (Some(s), Some(t)) = (&safe[i], &prepared[i].target) else {
             continue;
         };
         for j in 0..k {
+            // Thousands of samples per waypoint each cost a clearance query.
+            if (j + 1).is_multiple_of(1024) && cancel.is_cancelled() {
+                return Err(Cancelled.into());
+            }
             let a = grid(i, j);
             if s.contains(a)
                 && min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
@@ -281,16 +376,28 @@ pub fn plan_path(
 
     // 5. Dynamic programme, segment by segment: minimise Σ step² under |step| ≤ budget, each
     // step from a sample's continuity angle on the next circle to a sample there.
-    let mut cost = vec![Real::INFINITY; n * k];
-    let mut pred = vec![NONE; n * k];
+    // Costs of the previous and the current waypoint only; back-pointers for all (16 bits: a
+    // sample index < 65536). A finite cost of a waypoint that is not a segment start always
+    // came with its back-pointer, so no sentinel is needed. `best` keeps each waypoint's
+    // cheapest sample for the backtrack.
+    let mut prev_cost = vec![Real::INFINITY; k];
+    let mut cur_cost = vec![Real::INFINITY; k];
+    let mut pred = vec![0u16; n * k];
+    let mut best = vec![NONE; n];
     let mut segment_start = vec![false; n];
     let table: Vec<(Real, Real)> = (0..k).map(|j| (step * j as Real).sin_cos()).collect();
     let mut mapped = Vec::with_capacity(k);
     for i in 0..n {
+        check(i)?;
+        if i.is_multiple_of(CANCEL_EVERY) {
+            progress(PlanStage::Corridor, i, n);
+        }
+        std::mem::swap(&mut prev_cost, &mut cur_cost);
+        cur_cost.fill(Real::INFINITY);
         if !feasible[i * k..(i + 1) * k].iter().any(|f| *f) {
             continue;
         }
-        let linked = i > 0 && cost[(i - 1) * k..i * k].iter().any(|c| c.is_finite());
+        let linked = i > 0 && prev_cost.iter().any(|c| c.is_finite());
         let mut any = false;
         if let (true, Some(t)) = (linked, &transfers[i]) {
             let budget = planning_budget(rate_of(i));
@@ -301,7 +408,11 @@ pub fn plan_path(
             let every = 2.0 * w + 1.0 >= k as Real;
             t.grid_angles(origin[i - 1], &table, &mut mapped);
             for (jj, &ac) in mapped.iter().enumerate() {
-                let c0 = cost[(i - 1) * k + jj];
+                // With many samples and a wide budget one waypoint is millions of steps.
+                if (jj + 1).is_multiple_of(256) && cancel.is_cancelled() {
+                    return Err(Cancelled.into());
+                }
+                let c0 = prev_cost[jj];
                 if !c0.is_finite() {
                     continue;
                 }
@@ -335,9 +446,10 @@ pub fn plan_path(
                         continue;
                     }
                     let total = c0 + delta * delta;
-                    if total < cost[i * k + j] {
-                        cost[i * k + j] = total;
-                        pred[i * k + j] = jj as u32;
+                    if total < cur_cost[j] {
+                        cur_cost[j] = total;
+                        // jj < k ≤ 65536.
+                        pred[i * k + j] = jj as u16;
                         any = true;
                     }
                 }
@@ -348,12 +460,19 @@ pub fn plan_path(
             // corridor here.
             for j in 0..k {
                 if feasible[i * k + j] {
-                    cost[i * k + j] = 0.0;
+                    cur_cost[j] = 0.0;
                 }
             }
         }
         segment_start[i] = !any;
+        best[i] = cur_cost
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.is_finite())
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(NONE, |(j, _)| j as u32);
     }
+    drop((prev_cost, cur_cost));
 
     // 6. Backtrack each segment, then one QP per segment.
     let mut dp_alpha = vec![Real::NAN; n];
@@ -361,19 +480,14 @@ pub fn plan_path(
     let mut i = n;
     while i > 0 {
         i -= 1;
-        let row = &cost[i * k..(i + 1) * k];
-        let Some((mut j, _)) = row
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.is_finite())
-            .min_by(|a, b| a.1.total_cmp(b.1))
-        else {
+        if best[i] == NONE {
             continue;
-        };
+        }
+        let mut j = best[i] as usize;
         loop {
             dp_index[i] = j as u32;
             dp_alpha[i] = grid(i, j);
-            if segment_start[i] || pred[i * k + j] == NONE {
+            if segment_start[i] || i == 0 {
                 break;
             }
             j = pred[i * k + j] as usize;
@@ -400,8 +514,11 @@ pub fn plan_path(
         qp_status: Vec::new(),
         qp_iterations: 0,
     };
+    drop(pred);
     let mut s = 0;
     while s < n {
+        check(s)?;
+        progress(PlanStage::Smooth, s, n);
         if dp_index[s] == NONE {
             s += 1;
             continue;
@@ -470,7 +587,11 @@ pub fn plan_path(
                 gain: &gain,
                 shift: &shift,
             };
-            let sol = solve_path_qp(&path.qp, &problem).map_err(ResolveError::from)?;
+            let sol = solve_path_qp_cancellable(&path.qp, &problem, cancel)
+                .map_err(ResolveError::from)?;
+            if cancel.is_cancelled() {
+                return Err(Cancelled.into());
+            }
             plan.qp_status.push(sol.status);
             plan.qp_iterations += sol.iterations;
             if !sol.status.has_solution() {
@@ -480,6 +601,7 @@ pub fn plan_path(
             // between samples may graze an obstacle), and the exact step from the previous one.
             failed.clear();
             for (idx, i) in (s..e).enumerate() {
+                check(idx)?;
                 let t = prepared[i]
                     .target
                     .as_ref()
@@ -514,6 +636,7 @@ pub fn plan_path(
         }
         // `offsets` stays 0 (the corridor) unless a QP answer passed the check.
         for (idx, i) in (s..e).enumerate() {
+            check(idx)?;
             let t = prepared[i]
                 .target
                 .as_ref()

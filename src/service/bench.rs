@@ -229,6 +229,7 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
             world: String::new(),
             options: None,
             seed: s.seed.clone(),
+            session_timeout: None,
         })),
     })
     .await

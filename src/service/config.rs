@@ -7,9 +7,26 @@
 //! [limits]
 //! max_sessions = 64
 //! max_obstacles_per_world = 1024
-//! max_path_length = 100000
+//! max_path_length = 100000        # waypoints of a PlanPath
+//! max_batch_length = 100000       # ResolveBatch commands, ForwardKinematics configurations
+//! max_path_samples = 36000000     # PlanPath waypoints × samples
+//! max_path_transitions = 500000000
+//! max_hull_points = 20000         # per convex_hull obstacle
+//! max_mesh_triangles = 200000     # per tri_mesh obstacle
+//! max_world_bytes = 536870912     # geometry of all worlds together (estimated)
 //! max_message_bytes = 16777216
 //! max_worlds = 1024
+//! compute_threads = 0             # heavy requests' threads; 0: one per core
+//! compute_queue = 16              # heavy requests waiting at most
+//! max_connections = 1024
+//!
+//! [timeouts]                      # seconds
+//! drain = 5.0                     # after SIGTERM, before what is left ends UNAVAILABLE
+//! keepalive_interval = 10.0       # HTTP/2 PING after this long without a frame...
+//! keepalive_timeout = 10.0        # ...and the connection closes without an answer
+//! idle_connection = 60.0          # a connection with no call in flight this long closes
+//! start_message = 5.0             # a Teleoperate stream must send `start` within this
+//! session_default = 1.0           # a session's silence timeout when `start` gives none
 //!
 //! [resolver]                      # server defaults; requests may override them
 //! safety_distance = 0.02          # metres
@@ -32,7 +49,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::Limits;
+use super::{Limits, SESSION_TIMEOUT_RANGE, Timeouts};
 
 /// The parsed file; relative paths are resolved against the file's directory.
 #[derive(Debug, Clone, Default, Deserialize, PartialEq)]
@@ -45,6 +62,9 @@ pub struct ServeFile {
     /// Limit overrides.
     #[serde(default)]
     pub limits: LimitsFile,
+    /// Timing overrides.
+    #[serde(default)]
+    pub timeouts: TimeoutsFile,
     /// Resolver default overrides.
     #[serde(default)]
     pub resolver: ResolverFile,
@@ -103,10 +123,103 @@ pub struct LimitsFile {
     pub max_obstacles_per_world: Option<usize>,
     /// See [`Limits::max_path_length`].
     pub max_path_length: Option<usize>,
+    /// See [`Limits::max_batch_length`].
+    pub max_batch_length: Option<usize>,
+    /// See [`Limits::max_path_samples`].
+    pub max_path_samples: Option<usize>,
+    /// See [`Limits::max_path_transitions`].
+    pub max_path_transitions: Option<usize>,
+    /// See [`Limits::max_hull_points`].
+    pub max_hull_points: Option<usize>,
+    /// See [`Limits::max_mesh_triangles`].
+    pub max_mesh_triangles: Option<usize>,
+    /// See [`Limits::max_world_bytes`].
+    pub max_world_bytes: Option<usize>,
     /// See [`Limits::max_message_bytes`].
     pub max_message_bytes: Option<usize>,
     /// See [`Limits::max_worlds`].
     pub max_worlds: Option<usize>,
+    /// See [`Limits::compute_threads`].
+    pub compute_threads: Option<usize>,
+    /// See [`Limits::compute_queue`].
+    pub compute_queue: Option<usize>,
+    /// See [`Limits::max_connections`].
+    pub max_connections: Option<usize>,
+}
+
+/// `[timeouts]`: each key (seconds) overrides one field of [`Timeouts`].
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TimeoutsFile {
+    /// See [`Timeouts::drain`].
+    pub drain: Option<f64>,
+    /// See [`Timeouts::keepalive_interval`].
+    pub keepalive_interval: Option<f64>,
+    /// See [`Timeouts::keepalive_timeout`].
+    pub keepalive_timeout: Option<f64>,
+    /// See [`Timeouts::idle_connection`].
+    pub idle_connection: Option<f64>,
+    /// See [`Timeouts::start_message`].
+    pub start_message: Option<f64>,
+    /// See [`Timeouts::session_default`]; within [`SESSION_TIMEOUT_RANGE`].
+    pub session_default: Option<f64>,
+}
+
+impl TimeoutsFile {
+    /// `base` with this file's overrides.
+    ///
+    /// # Errors
+    /// A message naming the key whose value is not a finite number of seconds > 0 (≥ 0 for
+    /// `drain`), or a `session_default` outside [`SESSION_TIMEOUT_RANGE`].
+    pub fn apply(&self, mut base: Timeouts) -> Result<Timeouts, String> {
+        let set = |dst: &mut std::time::Duration, key: &str, v: Option<f64>, zero_ok: bool| {
+            if let Some(v) = v {
+                if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0)) && v < 1e9) {
+                    return Err(format!(
+                        "[timeouts] {key} = {v}: must be a finite number of seconds {}",
+                        if zero_ok { ">= 0" } else { "> 0" }
+                    ));
+                }
+                *dst = std::time::Duration::from_secs_f64(v);
+            }
+            Ok(())
+        };
+        set(&mut base.drain, "drain", self.drain, true)?;
+        set(
+            &mut base.keepalive_interval,
+            "keepalive_interval",
+            self.keepalive_interval,
+            false,
+        )?;
+        set(
+            &mut base.keepalive_timeout,
+            "keepalive_timeout",
+            self.keepalive_timeout,
+            false,
+        )?;
+        set(
+            &mut base.idle_connection,
+            "idle_connection",
+            self.idle_connection,
+            false,
+        )?;
+        set(
+            &mut base.start_message,
+            "start_message",
+            self.start_message,
+            false,
+        )?;
+        if let Some(v) = self.session_default {
+            let (lo, hi) = SESSION_TIMEOUT_RANGE;
+            if !(lo..=hi).contains(&v) {
+                return Err(format!(
+                    "[timeouts] session_default = {v}: must be in {lo}..={hi} s"
+                ));
+            }
+            base.session_default = std::time::Duration::from_secs_f64(v);
+        }
+        Ok(base)
+    }
 }
 
 /// `[resolver]`: server-wide resolver defaults.
@@ -135,6 +248,15 @@ impl LimitsFile {
         set(&mut base.max_path_length, self.max_path_length);
         set(&mut base.max_message_bytes, self.max_message_bytes);
         set(&mut base.max_worlds, self.max_worlds);
+        set(&mut base.max_batch_length, self.max_batch_length);
+        set(&mut base.max_path_samples, self.max_path_samples);
+        set(&mut base.max_path_transitions, self.max_path_transitions);
+        set(&mut base.max_hull_points, self.max_hull_points);
+        set(&mut base.max_mesh_triangles, self.max_mesh_triangles);
+        set(&mut base.max_world_bytes, self.max_world_bytes);
+        set(&mut base.compute_threads, self.compute_threads);
+        set(&mut base.compute_queue, self.compute_queue);
+        set(&mut base.max_connections, self.max_connections);
         base
     }
 }
@@ -187,6 +309,16 @@ mod tests {
             toml::from_str("addr = \"127.0.0.1:0\"\n[limits]\nmax_sessions = 3\n").unwrap();
         assert_eq!(f.limits.apply(Limits::default()).max_sessions, 3);
         assert!(toml::from_str::<ServeFile>("adress = \"x\"").is_err());
+        let t: ServeFile =
+            toml::from_str("[timeouts]\ndrain = 0.5\nsession_default = 0.05\n").unwrap();
+        let t = t.timeouts.apply(Timeouts::default()).unwrap();
+        assert_eq!(t.drain, std::time::Duration::from_millis(500));
+        assert_eq!(t.session_default, std::time::Duration::from_millis(50));
+        let bad: ServeFile = toml::from_str("[timeouts]\nsession_default = 120.0\n").unwrap();
+        let e = bad.timeouts.apply(Timeouts::default()).unwrap_err();
+        assert!(e.contains("session_default"), "{e}");
+        let bad: ServeFile = toml::from_str("[timeouts]\nstart_message = -1.0\n").unwrap();
+        assert!(bad.timeouts.apply(Timeouts::default()).is_err());
     }
 
     #[test]

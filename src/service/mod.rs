@@ -14,6 +14,7 @@
 //! serves it, so steps take no lock either.
 
 pub mod bench;
+mod compute;
 pub mod config;
 pub mod convert;
 pub mod error;
@@ -25,6 +26,7 @@ use std::collections::HashMap;
 use std::future::Future;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
+use std::time::{Duration, Instant};
 
 use arc_swap::ArcSwap;
 use tokio::net::TcpListener;
@@ -36,18 +38,43 @@ use crate::robot::{ArmModel, Catalogue};
 use crate::world::World;
 
 /// Configured limits; a request past one is refused with `RESOURCE_EXHAUSTED`.
+///
+/// The cost limits keep one request's work and memory bounded; the defaults let a
+/// 100 000-waypoint PlanPath at the default 360 samples and 10 ms steps through.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Limits {
     /// Concurrent teleoperation sessions.
     pub max_sessions: usize,
     /// Obstacles in one world.
     pub max_obstacles_per_world: usize,
-    /// Waypoints of a PlanPath / ResolveBatch, configurations of a ForwardKinematics batch.
+    /// Waypoints of a PlanPath.
     pub max_path_length: usize,
+    /// Commands of a ResolveBatch, configurations of a ForwardKinematics batch.
+    pub max_batch_length: usize,
+    /// PlanPath: waypoints × samples (elbow-angle samples checked for clearance, and the
+    /// planner's memory: ~3 bytes each). Default 36 000 000 (100 000 × 360).
+    pub max_path_samples: usize,
+    /// PlanPath: the dynamic programme's transitions, Σ over waypoints of samples × the samples
+    /// within one step's α budget (`alpha_rate`·dt). Default 500 000 000.
+    pub max_path_transitions: usize,
+    /// Points of one convex hull obstacle (its construction grows faster than linearly).
+    pub max_hull_points: usize,
+    /// Triangles of one tri_mesh obstacle.
+    pub max_mesh_triangles: usize,
+    /// Geometry held by all worlds together, bytes (estimated from the points, vertices and
+    /// triangles with the collision structures built on them), checked at every insertion.
+    pub max_world_bytes: usize,
     /// Largest encoded message, bytes (decoding and encoding).
     pub max_message_bytes: usize,
     /// Named worlds held by the server.
     pub max_worlds: usize,
+    /// Threads of the compute pool that runs heavy requests (0: one per core).
+    pub compute_threads: usize,
+    /// Heavy requests waiting for a compute thread at most; one more is refused with
+    /// `RESOURCE_EXHAUSTED` and a retry hint.
+    pub compute_queue: usize,
+    /// Open client connections at most; further connections are closed as soon as accepted.
+    pub max_connections: usize,
 }
 
 impl Default for Limits {
@@ -56,8 +83,52 @@ impl Default for Limits {
             max_sessions: 64,
             max_obstacles_per_world: 1024,
             max_path_length: 100_000,
+            max_batch_length: 100_000,
+            max_path_samples: 36_000_000,
+            max_path_transitions: 500_000_000,
+            max_hull_points: 20_000,
+            max_mesh_triangles: 200_000,
+            max_world_bytes: 512 << 20,
             max_message_bytes: 16 << 20,
             max_worlds: 1024,
+            compute_threads: 0,
+            compute_queue: 16,
+            max_connections: 1024,
+        }
+    }
+}
+
+/// Liveness and shutdown timings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Timeouts {
+    /// On SIGTERM / shutdown: how long calls and sessions in flight may go on before what is
+    /// left is ended with `UNAVAILABLE`.
+    pub drain: Duration,
+    /// HTTP/2 keepalive: a PING after this long without frames from the client...
+    pub keepalive_interval: Duration,
+    /// ...and the connection is closed when its answer takes longer than this.
+    pub keepalive_timeout: Duration,
+    /// A connection with no call in flight for this long is closed.
+    pub idle_connection: Duration,
+    /// A Teleoperate stream must send its `start` within this long of opening.
+    pub start_message: Duration,
+    /// A session's `session_timeout` when its start gives none (see [`SESSION_TIMEOUT_RANGE`]).
+    pub session_default: Duration,
+}
+
+/// The range a session's `session_timeout` must lie in (what robot controllers use for a
+/// command watchdog), seconds.
+pub const SESSION_TIMEOUT_RANGE: (f64, f64) = (0.01, 60.0);
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Timeouts {
+            drain: Duration::from_secs(5),
+            keepalive_interval: Duration::from_secs(10),
+            keepalive_timeout: Duration::from_secs(10),
+            idle_connection: Duration::from_secs(60),
+            start_message: Duration::from_secs(5),
+            session_default: Duration::from_secs(1),
         }
     }
 }
@@ -81,6 +152,8 @@ pub struct ServiceConfig {
     pub tokens: HashMap<String, TokenScope>,
     /// Default resolver settings; requests override `safety_distance` and `alpha_rate`.
     pub resolver: ResolverSettings,
+    /// Liveness and shutdown timings.
+    pub timeouts: Timeouts,
 }
 
 /// The server's TLS identity: a certificate chain and its private key, read from PEM files
@@ -181,8 +254,13 @@ pub(crate) struct State {
     sessions: AtomicUsize,
     /// The empty world used when a request names none.
     empty: Arc<World>,
-    /// Turns `true` when the server begins to shut down; sessions end their streams on it.
+    /// Turns `true` when the drain time after a shutdown request is over; sessions (and
+    /// streams still waiting for their start) end their streams on it.
     pub(crate) shutting_down: tokio::sync::watch::Sender<bool>,
+    /// The heavy requests' threads.
+    compute: compute::ComputePool,
+    /// The parent of every computation's token, cancelled when the drain time is over.
+    drain: crate::cancel::Cancel,
 }
 
 impl State {
@@ -260,6 +338,53 @@ impl State {
         }
     }
 
+    /// Runs `work` on the compute pool, cancelled when the call's `grpc-timeout` passes, when
+    /// the caller goes away and when the drain time after a shutdown request is over.
+    pub(crate) async fn compute<T, F>(
+        &self,
+        metadata: &tonic::metadata::MetadataMap,
+        work: F,
+    ) -> Result<T, Error>
+    where
+        T: Send + 'static,
+        F: FnOnce(&crate::cancel::Cancel) -> Result<T, Error> + Send + 'static,
+    {
+        let began = Instant::now();
+        let mut cancel = self.drain.child();
+        if let Some(d) = grpc_timeout(metadata) {
+            // tonic enforces the same deadline around the handler and answers CANCELLED when
+            // its timer wins; stopping a little earlier lets the caller hear DEADLINE_EXCEEDED.
+            let margin = (d / 10).min(Duration::from_millis(20));
+            cancel = cancel.with_deadline(began + d.saturating_sub(margin));
+        }
+        match self.compute.run(cancel, work).await {
+            Err(Error::DeadlineExceeded { .. }) if self.drain.is_cancelled() => {
+                Err(Error::Unavailable {
+                    reason: format!(
+                        "server shutting down: the call was stopped when the drain time of {:.1} s ran out; retry on another instance",
+                        self.config.timeouts.drain.as_secs_f64()
+                    ),
+                    retry_after_ms: None,
+                })
+            }
+            Err(Error::DeadlineExceeded { .. }) => Err(Error::DeadlineExceeded {
+                elapsed_ms: began.elapsed().as_millis() as u64,
+            }),
+            r => r,
+        }
+    }
+
+    /// The geometry bytes of every world but `name` (see [`geometry_bytes`]).
+    pub(crate) fn world_bytes_except(&self, name: &str) -> usize {
+        self.worlds
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .filter(|(n, _)| n.as_str() != name)
+            .map(|(_, e)| world_bytes(&e.load()))
+            .fold(0, usize::saturating_add)
+    }
+
     /// Refuses a count past a limit.
     pub(crate) fn check_limit(
         &self,
@@ -277,6 +402,57 @@ impl State {
             Ok(())
         }
     }
+}
+
+/// An estimate of the memory one obstacle's geometry takes in the server, bytes: its points as
+/// given (24 bytes each) plus the collision structures built on them (a hull's faces and
+/// adjacency, a mesh's copy and bounding-volume tree), with a fixed part per obstacle.
+pub(crate) fn geometry_bytes(shape: &crate::world::ObstacleShape) -> usize {
+    use crate::world::ObstacleShape as S;
+    const PER_OBSTACLE: usize = 512;
+    PER_OBSTACLE
+        + match shape {
+            S::ConvexHull { points } => points.len().saturating_mul(160),
+            S::TriMesh { vertices, indices } => vertices
+                .len()
+                .saturating_mul(48)
+                .saturating_add(indices.len().saturating_mul(140)),
+            _ => 0,
+        }
+}
+
+/// [`geometry_bytes`] of every obstacle of `w`.
+pub(crate) fn world_bytes(w: &World) -> usize {
+    w.scene()
+        .obstacles()
+        .map(|o| geometry_bytes(&o.shape))
+        .fold(0, usize::saturating_add)
+}
+
+/// Hands memory freed by a dropped world back to the system (glibc keeps large freed heaps in
+/// its free lists otherwise, so the process stays at its peak after DeleteWorld).
+pub(crate) fn release_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists; it is thread-safe.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
+/// The call's deadline from its `grpc-timeout` header (`<digits><unit>`, unit H M S m u n).
+fn grpc_timeout(metadata: &tonic::metadata::MetadataMap) -> Option<Duration> {
+    let v = metadata.get("grpc-timeout")?.to_str().ok()?;
+    let (digits, unit) = v.split_at(v.len().checked_sub(1)?);
+    let n: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(n.saturating_mul(3600)),
+        "M" => Duration::from_secs(n.saturating_mul(60)),
+        "S" => Duration::from_secs(n),
+        "m" => Duration::from_millis(n),
+        "u" => Duration::from_micros(n),
+        "n" => Duration::from_nanos(n),
+        _ => return None,
+    })
 }
 
 /// HTTP/2 connection flow-control window of the server, bytes (see [`Service::serve`]).
@@ -309,6 +485,7 @@ fn honest_refusals<B>(
         Some("13") if message().starts_with("failed to decode Protobuf message") => {
             Some(tonic::Code::InvalidArgument)
         }
+
         _ => None,
     };
     if let Some(code) = code {
@@ -339,6 +516,11 @@ pub struct Service {
 impl Service {
     /// A service over `catalogue` with `config`.
     pub fn new(catalogue: Catalogue, config: ServiceConfig) -> Self {
+        let threads = match config.limits.compute_threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        };
+        let compute = compute::ComputePool::new(threads, config.limits.compute_queue);
         Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
@@ -347,6 +529,8 @@ impl Service {
                 sessions: AtomicUsize::new(0),
                 empty: Arc::new(World::new()),
                 shutting_down: tokio::sync::watch::Sender::new(false),
+                compute,
+                drain: crate::cancel::Cancel::new(),
             }),
         }
     }
@@ -366,6 +550,13 @@ impl Service {
             limits.max_obstacles_per_world,
             world.scene().len(),
         )?;
+        self.state.check_limit(
+            "world geometry bytes (all worlds)",
+            limits.max_world_bytes,
+            self.state
+                .world_bytes_except(name)
+                .saturating_add(world_bytes(&world)),
+        )?;
         let mut map = self.state.worlds.write().unwrap_or_else(|p| p.into_inner());
         if !map.contains_key(name) {
             self.state
@@ -373,6 +564,11 @@ impl Service {
         }
         map.insert(name.to_owned(), Arc::new(WorldEntry::new(world)));
         Ok(())
+    }
+
+    /// Heavy requests running or waiting on the compute pool right now.
+    pub fn computations(&self) -> usize {
+        self.state.compute.busy()
     }
 
     /// Open teleoperation sessions right now.
@@ -442,6 +638,9 @@ impl Service {
         };
         let reflection_v1 = reflection().build_v1()?;
         let reflection_v1alpha = reflection().build_v1alpha()?;
+        let timeouts = self.state.config.timeouts;
+        let state = self.state.clone();
+        let (requested_tx, requested_rx) = tokio::sync::oneshot::channel::<()>();
         let h = unary::Handlers(self.state.clone());
         let t = teleop::TeleopHandler(self.state.clone());
         macro_rules! limited {
@@ -450,7 +649,11 @@ impl Service {
                     .max_encoding_message_size(max)
             };
         }
-        builder
+        let server = builder
+            // A dead peer (no FIN, no RST: a frozen or unplugged controller) is found by
+            // its missing PING answers and its connection closed, which ends its sessions.
+            .http2_keepalive_interval(Some(timeouts.keepalive_interval))
+            .http2_keepalive_timeout(Some(timeouts.keepalive_timeout))
             // h2 sends GOAWAY(ENHANCE_YOUR_CALM, "too_many_data_frames") once the small DATA
             // frames buffered on a connection cost more than half its window (each frame under
             // 256 B counts as 256 B). Teleop commands are ~100 B, so a client running ahead of
@@ -475,15 +678,38 @@ impl Service {
                 tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
                 async move {
                     shutdown.await;
-                    tracing::info!("shutting down: draining calls and sessions");
+                    tracing::info!(
+                        drain_s = timeouts.drain.as_secs_f64(),
+                        "shutting down: no new connections; draining calls and sessions"
+                    );
                     // Load balancers polling health stop sending new calls while we drain.
                     reporter
                         .set_service_status("", tonic_health::ServingStatus::NotServing)
                         .await;
-                    self.state.shutting_down.send_replace(true);
+                    let _ = requested_tx.send(());
                 },
-            )
-            .await?;
+            );
+        tokio::pin!(server);
+        let drain_over = async {
+            if requested_rx.await.is_err() {
+                std::future::pending::<()>().await;
+            }
+            tokio::time::sleep(timeouts.drain).await;
+        };
+        tokio::select! {
+            r = &mut server => return r.map_err(Into::into),
+            () = drain_over => {}
+        }
+        // The drain time is over: what is left ends with UNAVAILABLE (sessions on the watch,
+        // computations through their tokens), and the connections close once it has been said.
+        tracing::warn!("drain time over: ending the calls and sessions that are left");
+        state.shutting_down.send_replace(true);
+        state.drain.cancel();
+        state.compute.close();
+        match tokio::time::timeout(Duration::from_secs(2), &mut server).await {
+            Ok(r) => r?,
+            Err(_) => tracing::warn!("connections still open 2 s after the drain; closing them"),
+        }
         Ok(())
     }
 }

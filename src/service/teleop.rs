@@ -7,7 +7,7 @@
 
 use std::pin::Pin;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use nalgebra::{Translation3, UnitQuaternion};
 use tokio::sync::mpsc;
@@ -19,7 +19,7 @@ use super::convert as cv;
 use super::error::Error;
 use super::pb;
 use super::unary::{apply_update, positive_dt};
-use super::{SessionSlot, State, WorldEntry};
+use super::{SESSION_TIMEOUT_RANGE, SessionSlot, State, WorldEntry};
 use crate::kinematics::forward_kinematics;
 use crate::math::Pose;
 use crate::redundancy::{Command, Resolver, ResolverSettings};
@@ -38,6 +38,8 @@ struct Start {
     world: Arc<WorldEntry>,
     settings: ResolverSettings,
     seed: Option<crate::math::JointVector>,
+    /// Silence after which the session ends.
+    timeout: Duration,
 }
 
 fn validate_start(state: &State, s: &pb::SessionStart) -> Result<Start, Error> {
@@ -53,7 +55,21 @@ fn validate_start(state: &State, s: &pb::SessionStart) -> Result<Start, Error> {
     } else {
         Some(cv::joints("start.seed", m, &s.seed)?)
     };
+    let timeout = match s.session_timeout {
+        None | Some(0.0) => state.config.timeouts.session_default,
+        Some(t) => {
+            let (lo, hi) = SESSION_TIMEOUT_RANGE;
+            if !(lo..=hi).contains(&t) {
+                return Err(Error::invalid(
+                    "start.session_timeout",
+                    format!("must be 0 (the server's default) or in {lo}..={hi} s, got {t}"),
+                ));
+            }
+            Duration::from_secs_f64(t)
+        }
+    };
     Ok(Start {
+        timeout,
         robot: s.robot.clone(),
         world_name: s.world.clone(),
         world,
@@ -78,9 +94,23 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         self.0.authorize(request.metadata(), None)?;
         let metadata = request.metadata().clone();
         let mut inbound = request.into_inner();
-        let first = inbound
-            .message()
-            .await?
+        let wait = self.0.config.timeouts.start_message;
+        let mut stop = self.0.shutting_down.subscribe();
+        let first = tokio::select! {
+            m = tokio::time::timeout(wait, inbound.message()) => match m {
+                Ok(m) => m.map_err(|e| super::error::receive_status(&e))?,
+                Err(_) => {
+                    return Err(Status::deadline_exceeded(format!(
+                        "no `start` message within {:.3} s of opening the stream",
+                        wait.as_secs_f64()
+                    )));
+                }
+            },
+            _ = stop.wait_for(|s| *s) => {
+                return Err(Status::unavailable("server shutting down before the session started"));
+            }
+        };
+        let first = first
             .ok_or_else(|| Error::invalid("start", "stream ended before the start message"))?;
         let Some(pb::teleop_request::Msg::Start(start)) = first.msg else {
             return Err(Error::invalid("start", "the first message must be `start`").into());
@@ -139,7 +169,6 @@ async fn run_session(
             .await;
         return;
     };
-    let max_obstacles = state.config.limits.max_obstacles_per_world;
     let mut resolver = match Resolver::new(model, start.settings.clone()) {
         Ok(r) => r,
         Err(e) => {
@@ -157,11 +186,18 @@ async fn run_session(
     let mut stop = state.shutting_down.subscribe();
     // Why a broken stream broke, for the one line that ends the session.
     let mut cause: Option<String> = None;
+    // The heartbeat: re-armed whenever the session waits for the client again (no allocation).
+    let silence = tokio::time::sleep(start.timeout);
+    tokio::pin!(silence);
     let end_reason = loop {
+        silence
+            .as_mut()
+            .reset(tokio::time::Instant::now() + start.timeout);
         let msg = tokio::select! {
             m = inbound.message() => m,
             () = tx.closed() => break "client gone",
             _ = stop.wait_for(|s| *s) => break "server shutdown",
+            () = &mut silence => break "session timeout",
         };
         let msg = match msg {
             Ok(Some(m)) => m,
@@ -170,9 +206,11 @@ async fn run_session(
                 // The decoder cannot resume after a refused frame, so the stream ends; with
                 // RESOURCE_EXHAUSTED, as for an oversized first message or unary request.
                 tracing::warn!(robot = %start.robot, %peer, status = %e.message(), "oversized message");
-                let _ = tx
-                    .send(Err(Status::resource_exhausted(e.message().to_owned())))
-                    .await;
+                let _ = tokio::time::timeout(
+                    Duration::from_secs(1),
+                    tx.send(Err(Status::resource_exhausted(e.message().to_owned()))),
+                )
+                .await;
                 break "oversized message";
             }
             Err(e) => {
@@ -187,7 +225,11 @@ async fn run_session(
                 // decoder does not resume), so it ends with the reason: INVALID_ARGUMENT for a
                 // message that is not valid protobuf, else the transport's own status (the
                 // client may be gone, and then nobody reads it).
-                let _ = tx.send(Err(super::error::receive_status(&e))).await;
+                let _ = tokio::time::timeout(
+                    Duration::from_secs(1),
+                    tx.send(Err(super::error::receive_status(&e))),
+                )
+                .await;
                 break if super::error::is_decode_error(&e) {
                     "malformed message"
                 } else {
@@ -226,9 +268,15 @@ async fn run_session(
                 pb::teleop_response::Msg::Solution(sol)
             }
             Some(pb::teleop_request::Msg::WorldUpdate(u)) => {
-                let applied = start
-                    .world
-                    .update(|w| apply_update(w, &u, max_obstacles, "world_update."));
+                // Building hulls and meshes grows with the update: on the compute pool (the
+                // session waits, so its answers stay in order).
+                let entry = start.world.clone();
+                let (st, name) = (state.clone(), start.world_name.clone());
+                let applied = state
+                    .compute(&tonic::metadata::MetadataMap::new(), move |_| {
+                        entry.update(|w| apply_update(&st, &name, w, &u, "world_update."))
+                    })
+                    .await;
                 pb::teleop_response::Msg::WorldApplied(match applied {
                     Ok(((), w)) => pb::WorldApplied {
                         version: w.version(),
@@ -257,15 +305,22 @@ async fn run_session(
             break "client gone";
         }
     };
-    if end_reason == "server shutdown" {
-        // A stream the server ends is never OK: the client must know no more answers come.
-        let _ = tx
-            .send(Err(Status::unavailable(
-                "server shutting down: the session is closed; the robot holds its last commanded configuration, reconnect to continue",
-            )))
-            .await;
-    }
+    // The slot is free before the last word: a client that reads nothing cannot hold it.
     drop(slot);
+    let last_word = match end_reason {
+        // A stream the server ends is never OK: the client must know no more answers come.
+        "server shutdown" => Some(Status::unavailable(
+            "server shutting down: the session is closed; the robot holds its last commanded configuration, reconnect to continue",
+        )),
+        "session timeout" => Some(Status::deadline_exceeded(format!(
+            "session_timeout: nothing heard from the client for {:.3} s; the session is closed and its slot freed, the robot holds its last commanded configuration",
+            start.timeout.as_secs_f64()
+        ))),
+        _ => None,
+    };
+    if let Some(status) = last_word {
+        let _ = tokio::time::timeout(Duration::from_secs(1), tx.send(Err(status))).await;
+    }
     tracing::info!(
         robot = %start.robot,
         %peer,

@@ -8,14 +8,15 @@ use super::convert as cv;
 use super::error::Error;
 use super::pb;
 use super::{State, WorldEntry};
+use crate::cancel::Cancel;
 use crate::kinematics::{
     Branch, IkTarget, augmented_jacobian, base_from_tool, condition_number, elbow_angle,
     forward_kinematics,
 };
-use crate::math::{Pose, Real};
+use crate::math::Real;
 use crate::redundancy::{
-    ArcSet, Command, PathSettings, PlaneArcs, Resolver, joint_limit_arcs, plan_path,
-    plane_safe_arcs,
+    ArcSet, Command, PathSettings, PlanError, PlaneArcs, Resolver, joint_limit_arcs,
+    plan_path_with, plane_safe_arcs,
 };
 use crate::robot::{ArmModel, ReferenceDirection};
 use crate::world::World;
@@ -103,27 +104,40 @@ impl pb::kinematics_server::Kinematics for Handlers {
     ) -> Result<Response<pb::ForwardKinematicsResponse>, Status> {
         let r = request.get_ref();
         self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let m = self.0.robot(&r.robot)?;
+        self.0.robot(&r.robot)?;
         let limits = &self.0.config.limits;
         self.0.check_limit(
-            "path length",
-            limits.max_path_length,
+            "batch length",
+            limits.max_batch_length,
             r.configurations.len(),
         )?;
-        let results = r
-            .configurations
-            .iter()
-            .enumerate()
-            .map(|(i, c)| {
-                let q = cv::joints(&format!("configurations[{i}].q"), m, &c.q)?;
-                Ok(pb::FkResult {
-                    base_from_flange: Some(cv::pose_out(&forward_kinematics(m, &q))),
-                    base_from_tool: Some(cv::pose_out(&base_from_tool(m, &q))),
-                    alpha: elbow_angle(m, &q),
-                    branch: u32::from(Branch::of(&q).index()),
+        let fk = |state: &State, r: &pb::ForwardKinematicsRequest, cancel: &Cancel| {
+            let m = state.robot(&r.robot)?;
+            r.configurations
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    stop_if_cancelled(cancel, i)?;
+                    let q = cv::joints(&format!("configurations[{i}].q"), m, &c.q)?;
+                    Ok(pb::FkResult {
+                        base_from_flange: Some(cv::pose_out(&forward_kinematics(m, &q))),
+                        base_from_tool: Some(cv::pose_out(&base_from_tool(m, &q))),
+                        alpha: elbow_angle(m, &q),
+                        branch: u32::from(Branch::of(&q).index()),
+                    })
                 })
-            })
-            .collect::<Result<Vec<_>, Error>>()?;
+                .collect::<Result<Vec<_>, Error>>()
+        };
+        // FK is ~0.1 µs: small batches are answered in place, large ones on the pool.
+        let results = if r.configurations.len() <= INLINE_BATCH {
+            fk(&self.0, r, &Cancel::never())?
+        } else {
+            let (metadata, _, r) = request.into_parts();
+            let state = self.0.clone();
+            self.0
+                .compute(&metadata, move |c| fk(&state, &r, c))
+                .await?
+        };
         Ok(Response::new(pb::ForwardKinematicsResponse { results }))
     }
 
@@ -298,37 +312,19 @@ impl pb::redundancy_server::Redundancy for Handlers {
     ) -> Result<Response<pb::ResolveBatchResponse>, Status> {
         let r = request.get_ref();
         self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
+        setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
         self.0.check_limit(
-            "path length",
-            self.0.config.limits.max_path_length,
+            "batch length",
+            self.0.config.limits.max_batch_length,
             r.commands.len(),
         )?;
-        let commands = r
-            .commands
-            .iter()
-            .enumerate()
-            .map(|(i, c)| {
-                command_in(
-                    &format!("commands[{i}]."),
-                    c.base_from_flange.as_ref(),
-                    c.dt,
-                    c.preferred_alpha,
-                )
-            })
-            .collect::<Result<Vec<_>, Error>>()?;
-        let mut resolver = resolver_from(m, settings, r.state.as_ref())?;
-        let mut solutions = Vec::with_capacity(commands.len());
-        for c in &commands {
-            let s = resolver
-                .step(&world, c)
-                .map_err(|e| Error::Internal(e.to_string()))?;
-            solutions.push(cv::solution_out(m, &s));
-        }
-        Ok(Response::new(pb::ResolveBatchResponse {
-            solutions,
-            state: resolver.state().map(|s| cv::state_out(m, s)),
-        }))
+        let (metadata, _, r) = request.into_parts();
+        let state = self.0.clone();
+        let out = self
+            .0
+            .compute(&metadata, move |cancel| resolve_batch(&state, &r, cancel))
+            .await?;
+        Ok(Response::new(out))
     }
 
     async fn plan_path(
@@ -337,62 +333,167 @@ impl pb::redundancy_server::Redundancy for Handlers {
     ) -> Result<Response<pb::PlanPathResponse>, Status> {
         let r = request.get_ref();
         self.0.authorize(request.metadata(), Some(&r.robot))?;
-        let (m, world, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
-        self.0.check_limit(
-            "path length",
-            self.0.config.limits.max_path_length,
-            r.waypoints.len(),
-        )?;
-        let commands = r
-            .waypoints
-            .iter()
-            .enumerate()
-            .map(|(i, w)| {
-                let p = cv::pose(
-                    &format!("waypoints[{i}].base_from_flange"),
-                    w.base_from_flange.as_ref(),
-                )?;
-                let dt = if i == 0 {
-                    w.dt
-                } else {
-                    positive_dt(&format!("waypoints[{i}].dt"), w.dt)?
-                };
-                Ok((p, dt))
-            })
-            .collect::<Result<Vec<(Pose, Real)>, Error>>()?;
-        let start = if r.start.is_empty() {
-            None
-        } else {
-            Some(cv::joints("start", m, &r.start)?)
-        };
-        let mut path = PathSettings::default();
-        if r.samples != 0 {
-            if !(8..=65536).contains(&r.samples) {
+        let (_, _, settings) = setup(&self.0, &r.robot, &r.world, r.options.as_ref())?;
+        let limits = &self.0.config.limits;
+        self.0
+            .check_limit("path length", limits.max_path_length, r.waypoints.len())?;
+        let samples = match r.samples {
+            0 => PathSettings::default().samples,
+            k if (8..=65536).contains(&k) => k as usize,
+            k => {
                 return Err(Error::invalid(
                     "samples",
-                    format!("must be 0 (default) or in 8..=65536, got {}", r.samples),
+                    format!("must be 0 (default) or in 8..=65536, got {k}"),
                 )
                 .into());
             }
-            path.samples = r.samples as usize;
-        }
-        let plan = plan_path(m, &world, &commands, &settings, &path, start.as_ref())
-            .map_err(|e| Error::invalid("waypoints", e.to_string()))?;
-        Ok(Response::new(pb::PlanPathResponse {
-            branch: plan.branch.map(|b| u32::from(b.index())),
-            waypoints: plan
-                .waypoints
-                .iter()
-                .map(|w| pb::WaypointResult {
-                    outcome: cv::outcome_out(w.outcome) as i32,
-                    q: w.q.map(|q| cv::joints_out(m, &q)).unwrap_or_default(),
-                    alpha: w.alpha,
-                    min_clearance: w.min_clearance.as_ref().map(cv::min_clearance_out),
-                })
-                .collect(),
-            world_version: world.version(),
-        }))
+        };
+        self.0.check_limit(
+            "path samples (waypoints × samples)",
+            limits.max_path_samples,
+            r.waypoints.len().saturating_mul(samples),
+        )?;
+        self.0.check_limit(
+            "path transitions (Σ samples × samples within each step's α budget)",
+            limits.max_path_transitions,
+            path_transitions(&r.waypoints, samples, settings.alpha_rate),
+        )?;
+        let (metadata, _, r) = request.into_parts();
+        let state = self.0.clone();
+        let out = self
+            .0
+            .compute(&metadata, move |cancel| {
+                plan_path_request(&state, &r, samples, cancel)
+            })
+            .await?;
+        Ok(Response::new(out))
     }
+}
+
+/// Batches up to this long run in place; longer ones go to the compute pool.
+const INLINE_BATCH: usize = 256;
+
+/// `Err(DeadlineExceeded)` every 64th item once `cancel` is cancelled.
+fn stop_if_cancelled(cancel: &Cancel, i: usize) -> Result<(), Error> {
+    if i.is_multiple_of(64) && cancel.is_cancelled() {
+        Err(Error::DeadlineExceeded { elapsed_ms: 0 })
+    } else {
+        Ok(())
+    }
+}
+
+/// An upper estimate of the path planner's dynamic-programme transitions: per waypoint after
+/// the first, the samples times the samples within that step's α budget (at most all of them).
+fn path_transitions(waypoints: &[pb::PathPoint], samples: usize, alpha_rate: Real) -> usize {
+    let step = 2.0 * std::f64::consts::PI / samples as Real;
+    waypoints
+        .iter()
+        .skip(1)
+        .map(|w| {
+            let budget = alpha_rate * w.dt;
+            let within = if budget.is_finite() && budget >= 0.0 {
+                ((2.0 * budget / step).floor() + 1.0).min(samples as Real) as usize
+            } else {
+                samples
+            };
+            samples.saturating_mul(within)
+        })
+        .fold(0usize, usize::saturating_add)
+}
+
+fn resolve_batch(
+    state: &State,
+    r: &pb::ResolveBatchRequest,
+    cancel: &Cancel,
+) -> Result<pb::ResolveBatchResponse, Error> {
+    let (m, world, settings) = setup(state, &r.robot, &r.world, r.options.as_ref())?;
+    let commands = r
+        .commands
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            command_in(
+                &format!("commands[{i}]."),
+                c.base_from_flange.as_ref(),
+                c.dt,
+                c.preferred_alpha,
+            )
+        })
+        .collect::<Result<Vec<_>, Error>>()?;
+    let mut resolver = resolver_from(m, settings, r.state.as_ref())?;
+    let mut solutions = Vec::with_capacity(commands.len());
+    for (i, c) in commands.iter().enumerate() {
+        stop_if_cancelled(cancel, i)?;
+        let s = resolver
+            .step(&world, c)
+            .map_err(|e| Error::Internal(e.to_string()))?;
+        solutions.push(cv::solution_out(m, &s));
+    }
+    Ok(pb::ResolveBatchResponse {
+        solutions,
+        state: resolver.state().map(|s| cv::state_out(m, s)),
+    })
+}
+
+fn plan_path_request(
+    state: &State,
+    r: &pb::PlanPathRequest,
+    samples: usize,
+    cancel: &Cancel,
+) -> Result<pb::PlanPathResponse, Error> {
+    let (m, world, settings) = setup(state, &r.robot, &r.world, r.options.as_ref())?;
+    let mut commands = Vec::with_capacity(r.waypoints.len());
+    for (i, w) in r.waypoints.iter().enumerate() {
+        stop_if_cancelled(cancel, i)?;
+        let p = cv::pose(
+            &format!("waypoints[{i}].base_from_flange"),
+            w.base_from_flange.as_ref(),
+        )?;
+        let dt = if i == 0 {
+            w.dt
+        } else {
+            positive_dt(&format!("waypoints[{i}].dt"), w.dt)?
+        };
+        commands.push((p, dt));
+    }
+    let start = if r.start.is_empty() {
+        None
+    } else {
+        Some(cv::joints("start", m, &r.start)?)
+    };
+    let path = PathSettings {
+        samples,
+        ..PathSettings::default()
+    };
+    let plan = plan_path_with(
+        m,
+        &world,
+        &commands,
+        &settings,
+        &path,
+        start.as_ref(),
+        cancel,
+        &mut |_, _, _| {},
+    )
+    .map_err(|e| match e {
+        PlanError::Invalid(e) => Error::invalid("waypoints", e.to_string()),
+        PlanError::Cancelled(_) => Error::DeadlineExceeded { elapsed_ms: 0 },
+    })?;
+    drop(commands);
+    Ok(pb::PlanPathResponse {
+        branch: plan.branch.map(|b| u32::from(b.index())),
+        waypoints: plan
+            .waypoints
+            .iter()
+            .map(|w| pb::WaypointResult {
+                outcome: cv::outcome_out(w.outcome) as i32,
+                q: w.q.map(|q| cv::joints_out(m, &q)).unwrap_or_default(),
+                alpha: w.alpha,
+                min_clearance: w.min_clearance.as_ref().map(cv::min_clearance_out),
+            })
+            .collect(),
+        world_version: world.version(),
+    })
 }
 
 /// A time step: finite and > 0 seconds.
@@ -437,24 +538,60 @@ pub(crate) fn positive_dt(field: &str, dt: Real) -> Result<Real, Error> {
     }
 }
 
-/// Applies an update message to `world` through the one [`WorldEdit`](crate::world::WorldEdit)
-/// every door uses; the obstacle count is checked against `max_obstacles` first, and on any
-/// error the world is unchanged.
+/// Applies an update message to world `name` (its current content in `world`) through the one
+/// [`WorldEdit`](crate::world::WorldEdit) every door uses. The cost limits are checked first:
+/// obstacles per world, points per hull, triangles per mesh, and the geometry memory of all
+/// worlds together; on any error the world is unchanged.
 pub(crate) fn apply_update(
+    state: &State,
+    name: &str,
     world: &mut World,
     u: &pb::UpdateWorldRequest,
-    max_obstacles: usize,
     prefix: &str,
 ) -> Result<(), Error> {
+    let limits = &state.config.limits;
     let edit = cv::world_edit(prefix, u)?;
     let total = edit.obstacle_count_after(world);
-    if total > max_obstacles {
+    if total > limits.max_obstacles_per_world {
         return Err(Error::ResourceExhausted {
             limit: "obstacles per world",
-            max: max_obstacles,
+            max: limits.max_obstacles_per_world,
             requested: total,
         });
     }
+    let mut added = 0usize;
+    for o in &edit.add_obstacles {
+        use crate::world::ObstacleShape as S;
+        match &o.shape {
+            S::ConvexHull { points } => {
+                state.check_limit(
+                    "points per convex hull",
+                    limits.max_hull_points,
+                    points.len(),
+                )?;
+            }
+            S::TriMesh { indices, .. } => {
+                state.check_limit(
+                    "triangles per tri_mesh",
+                    limits.max_mesh_triangles,
+                    indices.len(),
+                )?;
+            }
+            _ => {}
+        }
+        added = added.saturating_add(super::geometry_bytes(&o.shape));
+    }
+    let kept = if edit.clear_obstacles {
+        0
+    } else {
+        super::world_bytes(world)
+    };
+    let others = state.world_bytes_except(name);
+    state.check_limit(
+        "world geometry bytes (all worlds)",
+        limits.max_world_bytes,
+        others.saturating_add(kept).saturating_add(added),
+    )?;
     edit.apply(world).map_err(|e| cv::edit_error(prefix, e))
 }
 
@@ -475,45 +612,17 @@ impl pb::worlds_server::Worlds for Handlers {
         request: Request<pb::PutWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
         self.0.authorize(request.metadata(), None)?;
-        let r = request.into_inner();
+        let (metadata, _, r) = request.into_parts();
         if r.world.is_empty() {
             return Err(Error::invalid("world", "must be a non-empty name").into());
         }
-        let update = pb::UpdateWorldRequest {
-            world: r.world.clone(),
-            add_obstacles: r.obstacles,
-            replace_planes: true,
-            planes: r.planes,
-            clear_obstacles: true,
-        };
-        let max = self.0.config.limits.max_obstacles_per_world;
-        let existing = self
+        // Building hulls and meshes grows with the request: on the compute pool.
+        let state = self.0.clone();
+        let info = self
             .0
-            .worlds
-            .read()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(&r.world)
-            .cloned();
-        let entry = match existing {
-            Some(e) => e,
-            None => {
-                // Build the first version outside the map lock, then insert.
-                let mut w = World::new();
-                apply_update(&mut w, &update, max, "")?;
-                let mut map = self.0.worlds.write().unwrap_or_else(|p| p.into_inner());
-                if !map.contains_key(&r.world) {
-                    let n = map.len() + 1;
-                    self.0
-                        .check_limit("worlds", self.0.config.limits.max_worlds, n)?;
-                    let info = world_info(&r.world, &w);
-                    map.insert(r.world.clone(), Arc::new(WorldEntry::new(w)));
-                    return Ok(Response::new(info));
-                }
-                map[&r.world].clone()
-            }
-        };
-        let ((), w) = entry.update(|w| apply_update(w, &update, max, ""))?;
-        Ok(Response::new(world_info(&r.world, &w)))
+            .compute(&metadata, move |_| put_world(&state, r))
+            .await?;
+        Ok(Response::new(info))
     }
 
     async fn update_world(
@@ -521,11 +630,18 @@ impl pb::worlds_server::Worlds for Handlers {
         request: Request<pb::UpdateWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
         self.0.authorize(request.metadata(), None)?;
-        let r = request.get_ref();
+        let (metadata, _, r) = request.into_parts();
         let entry = self.0.world_entry(&r.world)?;
-        let max = self.0.config.limits.max_obstacles_per_world;
-        let ((), w) = entry.update(|w| apply_update(w, r, max, ""))?;
-        Ok(Response::new(world_info(&r.world, &w)))
+        let state = self.0.clone();
+        let info = self
+            .0
+            .compute(&metadata, move |_| {
+                let ((), w) = entry.update(|w| apply_update(&state, &r.world, w, &r, ""))?;
+                Ok(world_info(&r.world, &w))
+            })
+            .await?;
+        super::release_memory();
+        Ok(Response::new(info))
     }
 
     async fn delete_world(
@@ -541,7 +657,13 @@ impl pb::worlds_server::Worlds for Handlers {
             .unwrap_or_else(|p| p.into_inner())
             .remove(name);
         match removed {
-            Some(_) => Ok(Response::new(pb::DeleteWorldResponse {})),
+            Some(entry) => {
+                // Sessions may still hold the last snapshot; otherwise its memory goes back to
+                // the system now rather than staying in the allocator's free lists.
+                drop(entry);
+                super::release_memory();
+                Ok(Response::new(pb::DeleteWorldResponse {}))
+            }
             None => Err(Error::NotFound {
                 kind: "world",
                 name: name.clone(),
@@ -556,12 +678,56 @@ impl pb::worlds_server::Worlds for Handlers {
         request: Request<pb::GetWorldRequest>,
     ) -> Result<Response<pb::WorldInfo>, Status> {
         self.0.authorize(request.metadata(), None)?;
-        let r = request.get_ref();
+        let (metadata, _, r) = request.into_parts();
         let w = self.0.world_entry(&r.world)?.load();
         let mut info = world_info(&r.world, &w);
         if r.include_geometry {
-            info.geometry = Some(cv::geometry_out(&w));
+            // Copying a large world into a message is work that grows with it.
+            let g = self
+                .0
+                .compute(&metadata, move |_| Ok(cv::geometry_out(&w)))
+                .await?;
+            info.geometry = Some(g);
         }
         Ok(Response::new(info))
     }
+}
+
+/// Creates or replaces world `r.world` (on the compute pool).
+fn put_world(state: &State, r: pb::PutWorldRequest) -> Result<pb::WorldInfo, Error> {
+    let update = pb::UpdateWorldRequest {
+        world: r.world.clone(),
+        add_obstacles: r.obstacles,
+        replace_planes: true,
+        planes: r.planes,
+        clear_obstacles: true,
+    };
+    let existing = state
+        .worlds
+        .read()
+        .unwrap_or_else(|p| p.into_inner())
+        .get(&r.world)
+        .cloned();
+    let entry = match existing {
+        Some(e) => e,
+        None => {
+            // Build the first version outside the map lock, then insert.
+            let mut w = World::new();
+            apply_update(state, &r.world, &mut w, &update, "")?;
+            let mut map = state.worlds.write().unwrap_or_else(|p| p.into_inner());
+            if !map.contains_key(&r.world) {
+                let n = map.len() + 1;
+                state.check_limit("worlds", state.config.limits.max_worlds, n)?;
+                let info = world_info(&r.world, &w);
+                map.insert(r.world.clone(), Arc::new(WorldEntry::new(w)));
+                return Ok(info);
+            }
+            map[&r.world].clone()
+        }
+    };
+    let ((), w) = entry.update(|w| apply_update(state, &r.world, w, &update, ""))?;
+    let info = world_info(&r.world, &w);
+    drop(w);
+    super::release_memory();
+    Ok(info)
 }

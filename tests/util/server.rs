@@ -146,6 +146,7 @@ pub(crate) fn start(robot: &str, world: &str, seed: &[f64]) -> pb::SessionStart 
         world: world.into(),
         options: None,
         seed: seed.to_vec(),
+        session_timeout: None,
     }
 }
 
