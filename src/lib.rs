@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+pub mod bench_client;
 pub mod cancel;
 pub mod cli;
 pub mod demo;

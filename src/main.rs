@@ -169,6 +169,19 @@ struct BenchArgs {
     /// Runtime worker threads of the load generator (default: one per core).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
     workers: Option<u16>,
+    /// Heavy requests on another connection while the streams run: PlanPath callers and one
+    /// PutWorld caller repeating their call (see --background-waypoints, --background-hull-points).
+    #[arg(long, conflicts_with = "unary")]
+    background: bool,
+    /// With --background: concurrent PlanPath callers.
+    #[arg(long, default_value_t = 2, requires = "background")]
+    background_paths: usize,
+    /// With --background: waypoints per PlanPath.
+    #[arg(long, default_value_t = 100_000, requires = "background")]
+    background_waypoints: usize,
+    /// With --background: points of the PutWorld convex hull (0: no PutWorld).
+    #[arg(long, default_value_t = 100_000, requires = "background")]
+    background_hull_points: usize,
 }
 
 #[derive(clap::Args)]
@@ -419,7 +432,8 @@ fn runtime(workers: Option<u16>) -> Result<tokio::runtime::Runtime, String> {
 }
 
 fn bench_client(a: BenchArgs) -> Result<(), String> {
-    use elbowroom::service::bench::{BenchSettings, run_bench, run_unary_bench};
+    use elbowroom::bench_client::background::BackgroundLoad;
+    use elbowroom::bench_client::{BenchSettings, run_bench, run_unary_bench};
     if !(a.rate.is_finite() && a.rate > 0.0 && a.seconds.is_finite() && a.seconds > 0.0) {
         return Err("--rate and --seconds must be finite and > 0".into());
     }
@@ -446,6 +460,11 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
         radius: 0.02,
         period: 2.0,
         token: a.token,
+        background: a.background.then_some(BackgroundLoad {
+            plan_paths: a.background_paths,
+            waypoints: a.background_waypoints,
+            hull_points: a.background_hull_points,
+        }),
     };
     let rt = runtime(a.workers)?;
     if a.unary {

@@ -579,3 +579,53 @@ async fn a_silent_session_ends_after_its_timeout_and_frees_its_slot() {
     assert!(e.message().contains("start"), "{}", e.message());
     srv.stop().await;
 }
+
+#[tokio::test]
+async fn the_background_scenario_runs_heavy_calls_beside_the_streams() {
+    use elbowroom::bench_client::background::BackgroundLoad;
+    use elbowroom::bench_client::{BenchSettings, run_bench};
+    let srv = server(Limits::default(), Timeouts::default()).await;
+    let settings = BenchSettings {
+        endpoint: format!("http://{}", srv.addr),
+        robot: "paper".into(),
+        seed: Q.to_vec(),
+        streams: 2,
+        connections: 2,
+        tls_ca_pem: None,
+        tls_domain: None,
+        rate: 100.0,
+        seconds: 1.0,
+        radius: 0.02,
+        period: 2.0,
+        token: None,
+        background: Some(BackgroundLoad {
+            plan_paths: 1,
+            waypoints: 300,
+            hull_points: 200,
+        }),
+    };
+    let r = run_bench(&settings).await.unwrap();
+    assert_eq!((r.missing, r.out_of_order), (0, 0), "{}", r.summary());
+    assert!(r.errors.is_empty(), "{}", r.summary());
+    // Each kind was sent, and none failed (a call may still be running when the streams end).
+    for what in ["PlanPath", "PutWorld"] {
+        assert!(
+            r.background.iter().any(|c| c.what == what),
+            "{what}: {}",
+            r.summary()
+        );
+    }
+    assert!(
+        r.background
+            .iter()
+            .all(|c| c.status == "OK" || c.status == "still running"),
+        "{}",
+        r.summary()
+    );
+    assert!(
+        r.summary().contains("background PlanPath"),
+        "{}",
+        r.summary()
+    );
+    srv.stop().await;
+}

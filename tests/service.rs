@@ -3,8 +3,8 @@
 
 use std::time::Duration;
 
+use elbowroom::bench_client::BenchSettings;
 use elbowroom::robot::Catalogue;
-use elbowroom::service::bench::BenchSettings;
 use elbowroom::service::pb;
 use elbowroom::service::pb::kinematics_client::KinematicsClient;
 use elbowroom::service::pb::redundancy_client::RedundancyClient;
@@ -1043,12 +1043,13 @@ fn bench_settings(endpoint: String) -> BenchSettings {
         radius: 0.02,
         period: 2.0,
         token: None,
+        background: None,
     }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bench_client_gets_every_reply_in_order() {
-    use elbowroom::service::bench::run_bench;
+    use elbowroom::bench_client::run_bench;
     let srv = TestServer::start(Limits::default()).await;
     let report = run_bench(&bench_settings(format!("http://{}", srv.addr)))
         .await
@@ -1063,7 +1064,7 @@ async fn bench_client_gets_every_reply_in_order() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unary_bench_chains_resolve_calls() {
-    use elbowroom::service::bench::run_unary_bench;
+    use elbowroom::bench_client::run_unary_bench;
     let srv = TestServer::start(Limits::default()).await;
     let report = run_unary_bench(&BenchSettings {
         connections: 1,
@@ -1229,7 +1230,7 @@ async fn tls_server_answers_a_tls_client_and_refuses_plaintext() {
     assert!(untrusted.is_err());
 
     // The load generator speaks TLS too: two streams on two connections, every reply in order.
-    use elbowroom::service::bench::run_bench;
+    use elbowroom::bench_client::run_bench;
     let report = run_bench(&BenchSettings {
         tls_ca_pem: Some(pem.clone()),
         tls_domain: Some("localhost".into()),

@@ -1,10 +1,9 @@
 //! The compute pool: CPU-heavy requests (path planning, batches, world construction, large
 //! geometry) run here, never on the runtime threads that carry the Teleoperate streams.
 //!
-//! A few dedicated threads take jobs from one bounded queue. On Linux they run under
-//! `SCHED_IDLE` (nice 19 where that is refused), so the kernel gives them a core only when the
-//! runtime threads do not want it: a stream's command preempts a planning job at once instead
-//! of waiting for its time slice. A request that finds the queue full is refused at once with
+//! A few dedicated threads take jobs from one bounded queue. On Linux they run at nice 19, so
+//! the kernel gives the runtime threads the core whenever they want it: a stream's command
+//! preempts a planning job at once instead of waiting for its time slice. A request that finds the queue full is refused at once with
 //! `RESOURCE_EXHAUSTED` and a retry hint; one whose caller goes away (cancellation, deadline)
 //! has its [`Cancel`] cancelled, which the planning and batch loops check cooperatively.
 
@@ -211,18 +210,17 @@ fn worker(inner: &Inner) {
     }
 }
 
-/// Puts the calling thread under `SCHED_IDLE`, or at nice 19 if that is refused (Linux only;
-/// elsewhere the threads keep the default priority and only the pool's size bounds them).
+/// Puts the calling thread at nice 19, the lowest priority of the normal scheduling class (Linux
+/// only; elsewhere the threads keep the default priority and only the pool's size bounds them).
+/// A runtime thread that wakes for a stream's command preempts it at once, and it still gets
+/// a share of a busy machine (`SCHED_IDLE` would starve it whenever anything else runs).
 fn lower_priority() {
     #[cfg(target_os = "linux")]
-    // SAFETY: both calls only read the plain struct passed by pointer and change the calling
-    // thread's own scheduling (pid/tid 0 = this thread); neither touches Rust-visible memory.
+    // SAFETY: gettid and setpriority only change the calling thread's own nice value; neither
+    // touches Rust-visible memory.
     unsafe {
-        let param = libc::sched_param { sched_priority: 0 };
-        if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
-            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-            let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 19);
-        }
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 19);
     }
 }
 

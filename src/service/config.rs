@@ -26,7 +26,7 @@
 //! keepalive_timeout = 10.0        # ...and the connection closes without an answer
 //! idle_connection = 60.0          # a connection with no call in flight this long closes
 //! start_message = 5.0             # a Teleoperate stream must send `start` within this
-//! session_default = 1.0           # a session's silence timeout when `start` gives none
+//! session_default = 10.0          # a session's silence timeout when `start` gives none
 //!
 //! [resolver]                      # server defaults; requests may override them
 //! safety_distance = 0.02          # metres

@@ -4,7 +4,7 @@
 //! - [`pb`]: the generated messages and stubs.
 //! - [`convert`]: validation of raw messages into library values, once, and conversions back.
 //! - [`error`]: the service [`Error`] and its one mapping onto [`tonic::Status`].
-//! - [`bench`](mod@bench): the `bench-client` load generator; [`config`]: the `serve` TOML file.
+//! - [`config`]: the `serve` TOML file; `compute`: the pool heavy requests run on.
 //! - `unary`: Robots, Kinematics, Redundancy and Worlds handlers; `teleop`: the bidi stream.
 //!
 //! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
@@ -13,7 +13,6 @@
 //! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
 //! serves it, so steps take no lock either.
 
-pub mod bench;
 mod compute;
 pub mod config;
 pub mod convert;
@@ -128,7 +127,7 @@ impl Default for Timeouts {
             keepalive_timeout: Duration::from_secs(10),
             idle_connection: Duration::from_secs(60),
             start_message: Duration::from_secs(5),
-            session_default: Duration::from_secs(1),
+            session_default: Duration::from_secs(10),
         }
     }
 }

@@ -194,6 +194,9 @@ async fn run_session(
             .as_mut()
             .reset(tokio::time::Instant::now() + start.timeout);
         let msg = tokio::select! {
+            // In this order: a message that has arrived is heard even when the task is polled
+            // late (a busy runtime) and the silence timer has run out meanwhile.
+            biased;
             m = inbound.message() => m,
             () = tx.closed() => break "client gone",
             _ = stop.wait_for(|s| *s) => break "server shutdown",

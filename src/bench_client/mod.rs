@@ -1,5 +1,6 @@
-//! A load generator for the Teleoperate stream (`elbowroom bench-client`), and for unary
-//! `Resolve` calls (`--unary`).
+//! A load generator for the Teleoperate stream (`elbowroom bench-client`), for unary
+//! `Resolve` calls (`--unary`), and heavy background requests during the streams
+//! (`--background`, [`background`]). A client of the service, not part of it.
 //!
 //! N concurrent sessions each send pose commands at a fixed rate: the flange traces a circle of
 //! radius `radius` (metres) in the base y–z plane around the pose of a seed configuration, one
@@ -14,7 +15,9 @@ use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
-use super::pb;
+use crate::service::pb;
+
+pub mod background;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -45,6 +48,8 @@ pub struct BenchSettings {
     pub period: f64,
     /// Bearer token, if the server needs one.
     pub token: Option<String>,
+    /// Heavy requests sent on their own connection while the streams run.
+    pub background: Option<background::BackgroundLoad>,
 }
 
 /// What happened.
@@ -66,6 +71,8 @@ pub struct BenchReport {
     pub elapsed: f64,
     /// Statuses that ended streams early, one per stream that failed.
     pub errors: Vec<String>,
+    /// What the background requests did (empty without `--background`).
+    pub background: Vec<background::CallReport>,
 }
 
 impl BenchReport {
@@ -102,7 +109,7 @@ impl BenchReport {
             } else {
                 format!("\nstream errors {:?}", self.errors)
             }
-        )
+        ) + &background::summary(&self.background)
     }
 }
 
@@ -155,6 +162,19 @@ fn authed<T>(msg: T, token: &Option<String>) -> tonic::Request<T> {
     r
 }
 
+/// The server's endpoint, with TLS when a CA is given.
+fn endpoint(s: &BenchSettings) -> Result<Endpoint, String> {
+    let mut endpoint = Endpoint::from_shared(s.endpoint.clone()).map_err(|e| e.to_string())?;
+    if let Some(pem) = &s.tls_ca_pem {
+        let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem));
+        if let Some(d) = &s.tls_domain {
+            tls = tls.domain_name(d.clone());
+        }
+        endpoint = endpoint.tls_config(tls).map_err(|e| format!("tls: {e}"))?;
+    }
+    Ok(endpoint)
+}
+
 /// The connections of a run, and the flange pose of the seed (the circle's start).
 async fn connect(s: &BenchSettings) -> Result<(Vec<Channel>, pb::Pose), String> {
     if !(1..=s.streams.max(1)).contains(&s.connections) {
@@ -164,14 +184,7 @@ async fn connect(s: &BenchSettings) -> Result<(Vec<Channel>, pb::Pose), String> 
             s.streams.max(1)
         ));
     }
-    let mut endpoint = Endpoint::from_shared(s.endpoint.clone()).map_err(|e| e.to_string())?;
-    if let Some(pem) = &s.tls_ca_pem {
-        let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem));
-        if let Some(d) = &s.tls_domain {
-            tls = tls.domain_name(d.clone());
-        }
-        endpoint = endpoint.tls_config(tls).map_err(|e| format!("tls: {e}"))?;
-    }
+    let endpoint = endpoint(s)?;
     let mut channels = Vec::with_capacity(s.connections);
     for _ in 0..s.connections {
         channels.push(
@@ -206,6 +219,20 @@ async fn connect(s: &BenchSettings) -> Result<(Vec<Channel>, pb::Pose), String> 
 /// A connection error, or a refused session start (the status's message).
 pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     let (channels, p0) = connect(s).await?;
+    // The background load starts first (on its own connection, like another client) and runs
+    // until the streams are done.
+    let (stop_background, stopped) = tokio::sync::watch::channel(false);
+    let background = match &s.background {
+        Some(load) => {
+            let ch = endpoint(s)?
+                .connect()
+                .await
+                .map_err(|e| format!("connect {}: {e}", s.endpoint))?;
+            let started = background::start(ch, s, load, p0, stopped).await?;
+            Some(started)
+        }
+        None => None,
+    };
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..s.streams {
@@ -217,6 +244,10 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
         report.absorb(t.await.map_err(|e| e.to_string())??);
     }
     report.elapsed = t0.elapsed().as_secs_f64();
+    let _ = stop_background.send(true);
+    if let Some(b) = background {
+        report.background = b.finish().await;
+    }
     report.rtts.sort_by(f64::total_cmp);
     Ok(report)
 }
