@@ -229,11 +229,24 @@ pub fn run_path(
         );
         Ok(())
     })?;
-    let plan = crate::redundancy::plan_path(model, world, &commands, settings, path, None)
-        .map_err(|e| CliError::Input {
-            line: 0,
-            reason: e.to_string(),
-        })?;
+    // Long plans take a while: show where the planner is, on stderr, when a person watches it.
+    let mut meter = Progress::new(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    let plan = crate::redundancy::plan_path_with(
+        model,
+        world,
+        &commands,
+        settings,
+        path,
+        None,
+        &crate::cancel::Cancel::never(),
+        &mut |stage, done, total| meter.report(stage, done, total),
+    )
+    .map_err(|e| CliError::Input {
+        line: 0,
+        reason: e.to_string(),
+    })?;
+    meter.finish();
+    drop(commands);
     writeln!(out, "{RESOLVE_HEADER}")?;
     let mut buf = String::with_capacity(512);
     for (row, w) in plan.waypoints.iter().enumerate() {
@@ -254,6 +267,54 @@ pub fn run_path(
     }
     out.flush()?;
     Ok(())
+}
+
+/// A progress line on stderr (`path: corridor 41 % (41000/100000 waypoints)`), rewritten at
+/// most five times a second and only when enabled (stderr is a terminal).
+struct Progress {
+    enabled: bool,
+    last: Option<std::time::Instant>,
+    shown: bool,
+}
+
+impl Progress {
+    fn new(enabled: bool) -> Self {
+        Progress {
+            enabled,
+            last: None,
+            shown: false,
+        }
+    }
+
+    fn report(&mut self, stage: crate::redundancy::PlanStage, done: usize, total: usize) {
+        use crate::redundancy::PlanStage as S;
+        if !self.enabled || total < 1000 {
+            return;
+        }
+        let now = std::time::Instant::now();
+        if self
+            .last
+            .is_some_and(|t| now - t < std::time::Duration::from_millis(200))
+        {
+            return;
+        }
+        self.last = Some(now);
+        let name = match stage {
+            S::Prepare => "prepare",
+            S::Sample => "samples",
+            S::Corridor => "corridor",
+            S::Smooth => "smooth",
+        };
+        let pct = 100 * done / total.max(1);
+        eprint!("\rpath: {name} {pct:3} % ({done}/{total} waypoints)\x1b[K");
+        self.shown = true;
+    }
+
+    fn finish(&mut self) {
+        if self.shown {
+            eprint!("\r\x1b[K");
+        }
+    }
 }
 
 /// Whether the first line is a header rather than data: it does not start with a number.

@@ -629,3 +629,49 @@ async fn the_background_scenario_runs_heavy_calls_beside_the_streams() {
     );
     srv.stop().await;
 }
+
+#[tokio::test]
+async fn connections_are_capped_and_idle_ones_closed() {
+    let srv = server(
+        Limits {
+            max_connections: 1,
+            ..Limits::default()
+        },
+        Timeouts {
+            idle_connection: Duration::from_millis(300),
+            ..Timeouts::default()
+        },
+    )
+    .await;
+    let first = srv.channel().await;
+    let p0 = flange(&first, "paper", &Q).await;
+    assert_eq!(srv.service.connections(), 1);
+    // A second connection is closed as soon as it is accepted.
+    let second = Channel::from_shared(format!("http://{}", srv.addr))
+        .unwrap()
+        .connect_lazy();
+    let e = RobotsClient::new(second)
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap_err();
+    // The transport failure as the client's library spells a connection closed under it.
+    assert!(
+        matches!(e.code(), Code::Unavailable | Code::Cancelled),
+        "{:?} {}",
+        e.code(),
+        e.message()
+    );
+    // A connection carrying a stream is not idle, however quiet the stream.
+    let mut s = Session::open(&first, start("paper", "", &Q)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(900)).await;
+    s.send(pose_cmd(1, p0, 0.01)).await;
+    assert_eq!(s.solution().await.seq, 1);
+    assert_eq!(srv.service.connections(), 1);
+    // Once nothing is in flight, the connection is closed after the idle time.
+    drop(s);
+    eventually("the idle connection is closed", || {
+        srv.service.connections() == 0
+    })
+    .await;
+    srv.stop().await;
+}

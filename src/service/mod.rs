@@ -15,6 +15,7 @@
 
 mod compute;
 pub mod config;
+mod conn;
 pub mod convert;
 pub mod error;
 pub mod pb;
@@ -260,6 +261,8 @@ pub(crate) struct State {
     compute: compute::ComputePool,
     /// The parent of every computation's token, cancelled when the drain time is over.
     drain: crate::cancel::Cancel,
+    /// One permit per connection that may still be opened.
+    connections: Arc<tokio::sync::Semaphore>,
 }
 
 impl State {
@@ -523,13 +526,14 @@ impl Service {
         Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
-                config,
                 worlds: RwLock::new(HashMap::new()),
                 sessions: AtomicUsize::new(0),
                 empty: Arc::new(World::new()),
                 shutting_down: tokio::sync::watch::Sender::new(false),
                 compute,
                 drain: crate::cancel::Cancel::new(),
+                connections: Arc::new(tokio::sync::Semaphore::new(config.limits.max_connections)),
+                config,
             }),
         }
     }
@@ -563,6 +567,11 @@ impl Service {
         }
         map.insert(name.to_owned(), Arc::new(WorldEntry::new(world)));
         Ok(())
+    }
+
+    /// Open client connections right now.
+    pub fn connections(&self) -> usize {
+        self.state.config.limits.max_connections - self.state.connections.available_permits()
     }
 
     /// Heavy requests running or waiting on the compute pool right now.
@@ -639,6 +648,29 @@ impl Service {
         let reflection_v1alpha = reflection().build_v1alpha()?;
         let timeouts = self.state.config.timeouts;
         let state = self.state.clone();
+        // Accepted connections: at most `max_connections`, each closed after `idle_connection`
+        // without a call in flight. Accept errors (e.g. out of file descriptors) skip one
+        // connection, they do not stop the server.
+        let registry = Arc::new(conn::Registry::default());
+        let permits = self.state.connections.clone();
+        let incoming = {
+            use tokio_stream::StreamExt as _;
+            let registry = registry.clone();
+            let idle = timeouts.idle_connection;
+            tokio_stream::wrappers::TcpListenerStream::new(listener).filter_map(move |r| match r {
+                Ok(io) => {
+                    let c = conn::Conn::accept(io, &permits, &registry, idle);
+                    if c.is_none() {
+                        tracing::warn!("connection limit reached: a new connection was closed");
+                    }
+                    c.map(Ok::<_, std::io::Error>)
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "accept failed");
+                    None
+                }
+            })
+        };
         let (requested_tx, requested_rx) = tokio::sync::oneshot::channel::<()>();
         let h = unary::Handlers(self.state.clone());
         let t = teleop::TeleopHandler(self.state.clone());
@@ -661,6 +693,7 @@ impl Service {
             // connection window raises the budget to 16 MiB: ~100 000 buffered commands.
             .initial_connection_window_size(Some(CONNECTION_WINDOW))
             .layer(tower::util::MapResponseLayer::new(honest_refusals))
+            .layer(conn::TrackCallsLayer(registry.clone()))
             .add_service(health)
             .add_service(reflection_v1)
             .add_service(reflection_v1alpha)
@@ -673,21 +706,18 @@ impl Service {
             )))
             .add_service(limited!(pb::worlds_server::WorldsServer::new(h)))
             .add_service(limited!(pb::teleop_server::TeleopServer::new(t)))
-            .serve_with_incoming_shutdown(
-                tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
-                async move {
-                    shutdown.await;
-                    tracing::info!(
-                        drain_s = timeouts.drain.as_secs_f64(),
-                        "shutting down: no new connections; draining calls and sessions"
-                    );
-                    // Load balancers polling health stop sending new calls while we drain.
-                    reporter
-                        .set_service_status("", tonic_health::ServingStatus::NotServing)
-                        .await;
-                    let _ = requested_tx.send(());
-                },
-            );
+            .serve_with_incoming_shutdown(incoming, async move {
+                shutdown.await;
+                tracing::info!(
+                    drain_s = timeouts.drain.as_secs_f64(),
+                    "shutting down: no new connections; draining calls and sessions"
+                );
+                // Load balancers polling health stop sending new calls while we drain.
+                reporter
+                    .set_service_status("", tonic_health::ServingStatus::NotServing)
+                    .await;
+                let _ = requested_tx.send(());
+            });
         tokio::pin!(server);
         let drain_over = async {
             if requested_rx.await.is_err() {
