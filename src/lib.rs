@@ -1,6 +1,8 @@
 #![doc = include_str!("../README.md")]
 
 pub mod access;
+pub mod bench_client;
+pub mod cancel;
 pub mod cli;
 pub mod demo;
 pub mod kinematics;

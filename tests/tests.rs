@@ -24,6 +24,7 @@ mod fk_reference;
 mod ik_round_trip;
 mod path;
 mod resolver;
+mod robust;
 mod service;
 mod singularities;
 mod store;

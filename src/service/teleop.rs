@@ -7,7 +7,7 @@
 
 use std::pin::Pin;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use nalgebra::{Translation3, UnitQuaternion};
 use tokio::sync::mpsc;
@@ -19,7 +19,7 @@ use super::convert as cv;
 use super::error::Error;
 use super::pb;
 use super::unary::{apply_update, positive_dt};
-use super::{SessionSlot, State, WorldEntry};
+use super::{SESSION_TIMEOUT_RANGE, SessionSlot, State, WorldEntry};
 use crate::access::lease::{Holder, Lease};
 use crate::access::{Permission, Principal, WorldAccess};
 use crate::kinematics::forward_kinematics;
@@ -45,6 +45,8 @@ struct Start {
     seed: Option<crate::math::JointVector>,
     /// The command lease of an exclusive robot.
     lease: Option<Lease>,
+    /// Silence after which the session ends.
+    timeout: Duration,
 }
 
 fn validate_start(state: &State, who: Principal, s: &pb::SessionStart) -> Result<Start, Error> {
@@ -60,9 +62,23 @@ fn validate_start(state: &State, who: Principal, s: &pb::SessionStart) -> Result
     } else {
         Some(cv::joints("start.seed", m, &s.seed)?)
     };
+    let timeout = match s.session_timeout {
+        None | Some(0.0) => state.config.timeouts.session_default,
+        Some(t) => {
+            let (lo, hi) = SESSION_TIMEOUT_RANGE;
+            if !(lo..=hi).contains(&t) {
+                return Err(Error::invalid(
+                    "start.session_timeout",
+                    format!("must be 0 (the server's default) or in {lo}..={hi} s, got {t}"),
+                ));
+            }
+            Duration::from_secs_f64(t)
+        }
+    };
     Ok(Start {
         id: state.next_session_id(),
         who,
+        timeout,
         robot: s.robot.clone(),
         world_name: s.world.clone(),
         world,
@@ -124,9 +140,23 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         // Any valid token to open the stream; the robot scope is checked on `start`.
         let who = self.0.principal(request.metadata())?;
         let mut inbound = request.into_inner();
-        let first = inbound
-            .message()
-            .await?
+        let wait = self.0.config.timeouts.start_message;
+        let mut stop = self.0.shutting_down.subscribe();
+        let first = tokio::select! {
+            m = tokio::time::timeout(wait, inbound.message()) => match m {
+                Ok(m) => m.map_err(|e| super::error::receive_status(&e))?,
+                Err(_) => {
+                    return Err(Status::deadline_exceeded(format!(
+                        "no `start` message within {:.3} s of opening the stream",
+                        wait.as_secs_f64()
+                    )));
+                }
+            },
+            _ = stop.wait_for(|s| *s) => {
+                return Err(Status::unavailable("server shutting down before the session started"));
+            }
+        };
+        let first = first
             .ok_or_else(|| Error::invalid("start", "stream ended before the start message"))?;
         let Some(pb::teleop_request::Msg::Start(start)) = first.msg else {
             return Err(Error::invalid("start", "the first message must be `start`").into());
@@ -140,7 +170,22 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let id = start.id;
         let (tx, rx) = mpsc::channel(64);
         let state = self.0.clone();
-        tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
+        let last_word = tx.clone();
+        let session = tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
+        // Should the session task panic (a bug: no request reaches a panic by design), its slot
+        // is freed as it unwinds and the stream ends with INTERNAL rather than a silent OK.
+        tokio::spawn(async move {
+            if let Err(e) = session.await
+                && e.is_panic()
+            {
+                tracing::error!("session task panicked");
+                let _ = last_word
+                    .send(Err(Status::internal(
+                        "internal error: the session failed; its last answer stands, start a new session",
+                    )))
+                    .await;
+            }
+        });
         let mut response =
             Response::new(Box::pin(ReceiverStream::new(rx)) as Self::TeleoperateStream);
         response.metadata_mut().insert(
@@ -173,10 +218,15 @@ async fn run_session(
 ) {
     let began = Instant::now();
     let catalogue = state.catalogue.clone();
-    let model = catalogue
-        .get(&start.robot)
-        .expect("the robot was looked up when the session started");
-    let max_obstacles = state.config.limits.max_obstacles_per_world;
+    // The catalogue is immutable, so this is the model `validate_start` found.
+    let Ok(model) = catalogue.get(&start.robot) else {
+        let _ = tx
+            .send(Err(
+                Error::Internal("the session's robot is gone".into()).into()
+            ))
+            .await;
+        return;
+    };
     let mut resolver = match Resolver::new(model, start.settings.clone()) {
         Ok(r) => r,
         Err(e) => {
@@ -204,8 +254,17 @@ async fn run_session(
     let mut stop = state.shutting_down.subscribe();
     // Why a broken stream broke, for the one line that ends the session.
     let mut cause: Option<String> = None;
+    // The heartbeat: re-armed whenever the session waits for the client again (no allocation).
+    let silence = tokio::time::sleep(start.timeout);
+    tokio::pin!(silence);
     let end_reason = loop {
+        silence
+            .as_mut()
+            .reset(tokio::time::Instant::now() + start.timeout);
         let msg = tokio::select! {
+            // In this order: a message that has arrived is heard even when the task is polled
+            // late (a busy runtime) and the silence timer has run out meanwhile.
+            biased;
             m = inbound.message() => m,
             () = tx.closed() => break "client gone",
             by = async {
@@ -218,6 +277,7 @@ async fn run_session(
                 break "lease taken over";
             }
             _ = stop.wait_for(|s| *s) => break "server shutdown",
+            () = &mut silence => break "session timeout",
         };
         let msg = match msg {
             Ok(Some(m)) => m,
@@ -226,9 +286,11 @@ async fn run_session(
                 // The decoder cannot resume after a refused frame, so the stream ends; with
                 // RESOURCE_EXHAUSTED, as for an oversized first message or unary request.
                 tracing::warn!(robot = %start.robot, %peer, status = %e.message(), "oversized message");
-                let _ = tx
-                    .send(Err(Status::resource_exhausted(e.message().to_owned())))
-                    .await;
+                let _ = tokio::time::timeout(
+                    Duration::from_secs(1),
+                    tx.send(Err(Status::resource_exhausted(e.message().to_owned()))),
+                )
+                .await;
                 break "oversized message";
             }
             Err(e) => {
@@ -239,7 +301,20 @@ async fn run_session(
                     root = c;
                 }
                 cause = Some(root.to_string());
-                break "client error";
+                // Every message before this one has been answered; the stream cannot go on (the
+                // decoder does not resume), so it ends with the reason: INVALID_ARGUMENT for a
+                // message that is not valid protobuf, else the transport's own status (the
+                // client may be gone, and then nobody reads it).
+                let _ = tokio::time::timeout(
+                    Duration::from_secs(1),
+                    tx.send(Err(super::error::receive_status(&e))),
+                )
+                .await;
+                break if super::error::is_decode_error(&e) {
+                    "malformed message"
+                } else {
+                    "client error"
+                };
             }
         };
         let reply = match msg.msg {
@@ -280,26 +355,34 @@ async fn run_session(
                 pb::teleop_response::Msg::Solution(sol)
             }
             Some(pb::teleop_request::Msg::WorldUpdate(u)) => {
-                let name = start.world_name.as_str();
-                let check = state.world_check(&start.who, WorldAccess::Edit, name);
-                let applied = state.worlds.update_entry(
-                    &start.world,
-                    name,
-                    // A session's private world is its own.
-                    |scope| {
-                        if name.is_empty() {
-                            Ok(())
-                        } else {
-                            check(scope)
+                // Building hulls and meshes grows with the update: on the compute pool (the
+                // session waits, so its answers stay in order).
+                let entry = start.world.clone();
+                let (st, name, who) = (state.clone(), start.world_name.clone(), start.who.clone());
+                let applied = state
+                    .compute(&tonic::metadata::MetadataMap::new(), move |_| {
+                        let check = st.world_check(&who, WorldAccess::Edit, &name);
+                        let r = st.worlds.update_entry(
+                            &entry,
+                            &name,
+                            // A session's private world is its own.
+                            |scope| {
+                                if name.is_empty() {
+                                    Ok(())
+                                } else {
+                                    check(scope)
+                                }
+                            },
+                            |w| apply_update(&st, &name, w, &u, "world_update."),
+                        );
+                        if let Ok(((), w)) = &r
+                            && !name.is_empty()
+                        {
+                            super::unary::audit_world(&who, "world_update", &name, w.version());
                         }
-                    },
-                    |w| apply_update(w, &u, max_obstacles, "world_update."),
-                );
-                if let Ok(((), w)) = &applied
-                    && !name.is_empty()
-                {
-                    super::unary::audit_world(&start.who, "world_update", name, w.version());
-                }
+                        r
+                    })
+                    .await;
                 pb::teleop_response::Msg::WorldApplied(match applied {
                     Ok(((), w)) => pb::WorldApplied {
                         version: w.version(),
@@ -328,16 +411,29 @@ async fn run_session(
             break "client gone";
         }
     };
-    if let Some(by) = taken_by {
-        let _ = tx
-            .send(Err(Status::aborted(format!(
-                "the command lease of robot {:?} was taken over by {by}",
-                start.robot
-            ))))
-            .await;
-    }
     drop(lease);
+    // The slot is free before the last word: a client that reads nothing cannot hold it.
     drop(slot);
+    let last_word = match end_reason {
+        "lease taken over" => taken_by.map(|by| {
+            Status::aborted(format!(
+                "the command lease of robot {:?} was taken over by {by}; the robot now follows that session",
+                start.robot
+            ))
+        }),
+        // A stream the server ends is never OK: the client must know no more answers come.
+        "server shutdown" => Some(Status::unavailable(
+            "server shutting down: the session is closed; the robot holds its last commanded configuration, reconnect to continue",
+        )),
+        "session timeout" => Some(Status::deadline_exceeded(format!(
+            "session_timeout: nothing heard from the client for {:.3} s; the session is closed and its slot freed, the robot holds its last commanded configuration",
+            start.timeout.as_secs_f64()
+        ))),
+        _ => None,
+    };
+    if let Some(status) = last_word {
+        let _ = tokio::time::timeout(Duration::from_secs(1), tx.send(Err(status))).await;
+    }
     tracing::info!(
         robot = %start.robot,
         session = start.id,

@@ -133,13 +133,25 @@ impl Worlds {
             robots: scope.robots().map(str::to_owned).collect(),
             geometry: Some(cv::geometry_out(world)),
         };
-        store
-            .put(name, &record)
-            .map_err(|e| Error::Unavailable(e.to_string()))
+        store.put(name, &record).map_err(|e| Error::Unavailable {
+            reason: e.to_string(),
+            retry_after_ms: None,
+        })
     }
 
     fn next_revision(&self) -> u64 {
         self.revision.fetch_add(1, Ordering::AcqRel) + 1
+    }
+
+    /// The geometry bytes of every live world but `name` (see [`super::geometry_bytes`]).
+    pub(crate) fn bytes_except(&self, name: &str) -> usize {
+        self.map
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .filter(|(n, e)| n.as_str() != name && !e.is_deleted())
+            .map(|(_, e)| super::world_bytes(&e.load()))
+            .fold(0, usize::saturating_add)
     }
 
     /// The live world `name`.
@@ -289,7 +301,10 @@ impl Worlds {
             if let Some(store) = &self.store {
                 store
                     .delete(name, revision)
-                    .map_err(|e| Error::Unavailable(e.to_string()))?;
+                    .map_err(|e| Error::Unavailable {
+                        reason: e.to_string(),
+                        retry_after_ms: None,
+                    })?;
             }
             entry.deleted.store(true, Ordering::Release);
             // The geometry goes now; a session holding the tombstone sees it deleted.
