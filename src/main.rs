@@ -131,6 +131,9 @@ struct ServeArgs {
     /// Keep worlds in memory only: nothing is read from or written to disk.
     #[arg(long)]
     ephemeral: bool,
+    /// Serve Prometheus metrics on this address (`host:port`, `GET /metrics`); off by default.
+    #[arg(long, value_name = "ADDR")]
+    metrics_addr: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -421,6 +424,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         Some(l) => format!("worlds stored in {l}"),
         None => "worlds in memory only (--ephemeral)".to_owned(),
     };
+    let metrics_addr = a.metrics_addr.clone();
     let rt = runtime(a.workers)?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&addr)
@@ -443,6 +447,16 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             None => tracing::info!(%bound, "elbowroom serving (plaintext)"),
         }
         tracing::info!("{summary}; {store_line}");
+        if let Some(m) = &metrics_addr {
+            let l = tokio::net::TcpListener::bind(m)
+                .await
+                .map_err(|e| format!("bind --metrics-addr {m}: {e}"))?;
+            let at = l.local_addr().map_err(|e| e.to_string())?;
+            tracing::info!(%at, "Prometheus metrics on http://{at}/metrics");
+            let s = service.clone();
+            // Ends with the process, after the gRPC server has drained.
+            tokio::spawn(async move { s.serve_metrics(l, std::future::pending()).await });
+        }
         service
             .serve_with_tls(listener, tls, shutdown_signal())
             .await

@@ -18,6 +18,7 @@ pub mod config;
 mod conn;
 pub mod convert;
 pub mod error;
+mod metrics;
 pub mod pb;
 pub mod store;
 mod teleop;
@@ -243,6 +244,8 @@ pub(crate) struct State {
     drain: crate::cancel::Cancel,
     /// One permit per connection that may still be opened.
     connections: Arc<tokio::sync::Semaphore>,
+    /// Prometheus series.
+    pub(crate) metrics: Arc<metrics::Metrics>,
 }
 
 impl State {
@@ -606,6 +609,7 @@ impl Service {
                 empty: Arc::new(World::new()),
                 shutting_down: tokio::sync::watch::Sender::new(false),
                 compute,
+                metrics: Arc::new(metrics::Metrics::new()),
                 drain: crate::cancel::Cancel::new(),
                 connections: Arc::new(tokio::sync::Semaphore::new(config.limits.max_connections)),
                 config,
@@ -657,6 +661,52 @@ impl Service {
     /// Heavy requests running or waiting on the compute pool right now.
     pub fn computations(&self) -> usize {
         self.state.compute.busy()
+    }
+
+    /// Serves the Prometheus metrics (`GET /metrics`, text format) on `listener` until
+    /// `shutdown` completes.
+    ///
+    /// # Errors
+    /// An I/O error of the listener.
+    pub async fn serve_metrics(
+        &self,
+        listener: TcpListener,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> std::io::Result<()> {
+        let me = self.clone();
+        let app = axum::Router::new().route(
+            "/metrics",
+            axum::routing::get(move || {
+                let me = me.clone();
+                async move {
+                    (
+                        [(
+                            axum::http::header::CONTENT_TYPE,
+                            "text/plain; version=0.0.4; charset=utf-8",
+                        )],
+                        me.scrape(),
+                    )
+                }
+            }),
+        );
+        axum::serve(listener, app)
+            .with_graceful_shutdown(shutdown)
+            .await
+    }
+
+    /// The metrics text, with the gauges read now.
+    pub fn scrape(&self) -> String {
+        let m = &self.state.metrics;
+        m.sessions.set(self.sessions() as i64);
+        m.connections.set(self.connections() as i64);
+        m.compute_queue.set(self.computations() as i64);
+        m.world_version.reset();
+        for (name, version) in self.state.worlds.versions() {
+            m.world_version
+                .with_label_values(&[name.as_str()])
+                .set(version as i64);
+        }
+        m.encode()
     }
 
     /// Open teleoperation sessions right now.
@@ -775,6 +825,7 @@ impl Service {
             .initial_connection_window_size(Some(CONNECTION_WINDOW))
             .layer(tower::util::MapResponseLayer::new(honest_refusals))
             .layer(conn::TrackCallsLayer(registry.clone()))
+            .layer(metrics::TimeCallsLayer(self.state.metrics.clone()))
             .add_service(health)
             .add_optional_service(reflection_v1)
             .add_optional_service(reflection_v1alpha)

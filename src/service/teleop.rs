@@ -249,6 +249,7 @@ async fn run_session(
         "session start"
     );
     let mut lease = start.lease.take();
+    let metrics = state.metrics.session(&start.robot);
     let mut taken_by: Option<Holder> = None;
     let (mut commands, mut invalid) = (0u64, 0u64);
     let mut stop = state.shutting_down.subscribe();
@@ -322,21 +323,30 @@ async fn run_session(
                 commands += 1;
                 let world = start.world.load();
                 if start.world.is_deleted() {
+                    metrics.reply(pb::Outcome::WorldDeleted as i32, None);
                     let reply = world_deleted(&start.world_name, c.seq, world.version());
                     if tx.send(Ok(reply)).await.is_err() {
                         break "client gone";
                     }
                     continue;
                 }
-                let sol = match step(&mut resolver, &world, &mut target, &c) {
-                    Ok((s, pose)) => pb::TeleopSolution {
-                        seq: c.seq,
-                        solution: Some(cv::solution_out(model, &s)),
-                        error: String::new(),
-                        base_from_flange: Some(cv::pose_out(&pose)),
-                    },
+                let began = Instant::now();
+                let stepped = step(&mut resolver, &world, &mut target, &c);
+                let took = began.elapsed();
+                let sol = match stepped {
+                    Ok((s, pose)) => {
+                        let solution = cv::solution_out(model, &s);
+                        metrics.reply(solution.outcome, Some(took));
+                        pb::TeleopSolution {
+                            seq: c.seq,
+                            solution: Some(solution),
+                            error: String::new(),
+                            base_from_flange: Some(cv::pose_out(&pose)),
+                        }
+                    }
                     Err(e) => {
                         invalid += 1;
+                        metrics.reply(pb::Outcome::InvalidCommand as i32, None);
                         pb::TeleopSolution {
                             seq: c.seq,
                             solution: Some(pb::Solution {

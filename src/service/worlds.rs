@@ -154,6 +154,17 @@ impl Worlds {
             .fold(0, usize::saturating_add)
     }
 
+    /// Each live world's name and version.
+    pub(crate) fn versions(&self) -> Vec<(String, u64)> {
+        self.map
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .filter(|(_, e)| !e.is_deleted())
+            .map(|(n, e)| (n.clone(), e.load().version()))
+            .collect()
+    }
+
     /// The live world `name`.
     ///
     /// # Errors
