@@ -6,7 +6,8 @@
 //!   them describe (a cube as a box, as the hull of its corners and as a closed mesh).
 //! - The same random worlds (planes with normals of any length and through three points, every
 //!   obstacle kind, rotated poses) built from a TOML and a JSON world file, by the library, and
-//!   over gRPC through `PutWorld`, `UpdateWorld` (whole and in parts), a stream's
+//!   over gRPC through `PutWorld`, `UpdateWorld` (whole, in parts, and by replacing obstacles
+//!   by name), a stream's
 //!   `world_update` and `serve`'s `[worlds]` files are the same world: the same unit planes
 //!   (against a normalisation written here), the same obstacles, the same `SafeArcs` and the
 //!   same `Resolve` answers on random poses.
@@ -336,11 +337,33 @@ async fn geometry(ch: &Channel, name: &str) -> pb::WorldGeometry {
 
 /// Builds `raw` as world `name` through door `door` of the served instance: 0 `PutWorld`,
 /// 1 `UpdateWorld` of an empty world, 2 two `UpdateWorld`s (half the obstacles, then the rest
-/// with the planes), 3 a Teleoperate stream's `world_update`.
+/// with the planes), 3 a Teleoperate stream's `world_update`, 4 `PutWorld` of small balls
+/// under the obstacles' names, each then replaced by name (`replace_obstacles`).
 async fn build_through(ch: &Channel, door: usize, name: &str, raw: &RawWorld) {
     let (planes, obstacles) = (raw.pb_planes(), raw.pb_obstacles());
     if door == 0 {
         return put_world(ch, name, planes, obstacles).await;
+    }
+    if door == 4 {
+        let placeholders = obstacles
+            .iter()
+            .map(|o| pb::Obstacle {
+                shape: Some(pb::obstacle::Shape::Ball(pb::obstacle::Ball {
+                    radius: 0.01,
+                })),
+                ..o.clone()
+            })
+            .collect();
+        put_world(ch, name, planes, placeholders).await;
+        return update_world(
+            ch,
+            pb::UpdateWorldRequest {
+                world: name.into(),
+                replace_obstacles: obstacles,
+                ..Default::default()
+            },
+        )
+        .await;
     }
     put_world(ch, name, vec![], vec![]).await;
     let all = pb::UpdateWorldRequest {
@@ -349,6 +372,7 @@ async fn build_through(ch: &Channel, door: usize, name: &str, raw: &RawWorld) {
         replace_planes: true,
         planes: planes.clone(),
         clear_obstacles: false,
+        replace_obstacles: Vec::new(),
     };
     match door {
         1 => update_world(ch, all).await,
@@ -457,7 +481,7 @@ async fn every_door_builds_the_same_world() {
         }
         // gRPC doors.
         let mut names = vec![(served.clone(), format!("file{i}"))];
-        for door in 0..4 {
+        for door in 0..5 {
             let name = format!("w{i}-door{door}");
             build_through(&ch, door, &name, raw).await;
             names.push((ch.clone(), name));
@@ -832,7 +856,7 @@ fn outcome_name(o: i32) -> String {
 fn no_ok_from_the_library_is_unsafe() {
     use elbowroom::redundancy::{Command, Resolver, ResolverSettings};
     let cat = catalogue();
-    let mut rng = Rng::new(0xD00_0005);
+    let mut rng = Rng::new(0xD00_0025);
     let mut tally = Tally::default();
     for case in 0..soak_scenes(8) {
         let scene = random_scene(&cat, &mut rng, 100);
@@ -880,13 +904,13 @@ async fn no_ok_over_grpc_is_unsafe() {
     )
     .await;
     let ch = srv.channel().await;
-    let mut rng = Rng::new(0xD00_0003);
+    let mut rng = Rng::new(0xD00_0013);
     let mut tally = Tally::default();
     for case in 0..scene_count(24) {
         let scene = random_scene(&cat, &mut rng, STEPS);
         let name = format!("scene{case}");
         // Door by door: PutWorld, UpdateWorld, two UpdateWorlds, a stream's world_update.
-        build_through(&ch, case % 4, &name, &scene.raw).await;
+        build_through(&ch, case % 5, &name, &scene.raw).await;
         let mut s = Session::open(&ch, start(&scene.robot, &name, &scene.q0))
             .await
             .unwrap();
@@ -928,7 +952,7 @@ async fn no_planned_ok_is_unsafe() {
     for case in 0..scene_count(16) {
         let scene = random_scene(&cat, &mut rng, STEPS);
         let name = format!("plan{case}");
-        build_through(&ch, case % 4, &name, &scene.raw).await;
+        build_through(&ch, case % 5, &name, &scene.raw).await;
         let plan = RedundancyClient::new(ch.clone())
             .plan_path(pb::PlanPathRequest {
                 robot: scene.robot.clone(),
@@ -1023,7 +1047,7 @@ fn no_planned_ok_from_the_cli_is_unsafe() {
     let cat = catalogue();
     let dir = temp_dir("cli-path-doors");
     std::fs::write(dir.join("robots.toml"), MOUNTED).unwrap();
-    let mut rng = Rng::new(0xD00_0007);
+    let mut rng = Rng::new(0xD00_0017);
     let mut tally = Tally::default();
     for case in 0..scene_count(8) {
         let scene = random_scene(&cat, &mut rng, STEPS);

@@ -10,6 +10,8 @@
 //!   `OK` over gRPC or from the CLI is unsafe by geometry computed in the test.
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
 //!   changes, and reports every outcome honestly; the paper demo's rows are safe.
+//! - `mesh_clearance`: mesh and point-cloud clearance against brute force over every triangle
+//!   and point (proptest), inside closed meshes included.
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
 //! - `store`: the durable world store across restarts and `kill -9`, through the binary.
 //! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0`.
@@ -22,6 +24,7 @@ mod conventions;
 mod doors;
 mod fk_reference;
 mod ik_round_trip;
+mod mesh_clearance;
 mod path;
 mod resolver;
 mod robust;

@@ -292,6 +292,10 @@ pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
                     .collect(),
             }
         }
+        Some(Shape::PointCloud(c)) => ObstacleShape::PointCloud {
+            points: points("point_cloud.points", &c.points)?,
+            radius: num("point_cloud.radius", c.radius)?,
+        },
     };
     Ok(Obstacle::new(o.name.clone(), shape, pose))
 }
@@ -329,6 +333,10 @@ pub fn obstacle_out(o: &Obstacle) -> pb::Obstacle {
         ObstacleShape::HalfSpace { normal } => Shape::HalfSpace(po::HalfSpace {
             normal: Some(vec3_out(normal)),
         }),
+        ObstacleShape::PointCloud { points, radius } => Shape::PointCloud(po::PointCloud {
+            points: pts(points),
+            radius: *radius,
+        }),
     };
     pb::Obstacle {
         name: o.name.clone(),
@@ -358,10 +366,17 @@ pub fn world_edit(prefix: &str, u: &pb::UpdateWorldRequest) -> Result<WorldEdit,
         .enumerate()
         .map(|(i, o)| obstacle(&format!("{prefix}add_obstacles[{i}]"), o))
         .collect::<Result<Vec<_>, _>>()?;
+    let replace_obstacles = u
+        .replace_obstacles
+        .iter()
+        .enumerate()
+        .map(|(i, o)| obstacle(&format!("{prefix}replace_obstacles[{i}]"), o))
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(WorldEdit {
         planes: u.replace_planes.then_some(planes),
         clear_obstacles: u.clear_obstacles,
         add_obstacles,
+        replace_obstacles,
     })
 }
 
@@ -375,30 +390,44 @@ pub fn edit_error(prefix: &str, e: EditError) -> Error {
             index,
             shape,
             source,
-        } => {
-            // The scene names the quantity; the message names the field that holds it.
-            let within = match &source {
-                SceneError::NotFinite { what, .. } | SceneError::NonPositive { what, .. } => {
-                    match *what {
-                        "world_from_shape" => "world_from_shape".to_owned(),
-                        "hull point" => format!("{shape}.points"),
-                        "mesh vertex" => format!("{shape}.vertices"),
-                        w => format!("{shape}.{w}"),
-                    }
-                }
-                SceneError::DegenerateHull { .. } => format!("{shape}.points"),
-                SceneError::ZeroNormal { .. } => format!("{shape}.normal"),
-                SceneError::EmptyMesh { .. }
-                | SceneError::MeshIndexOutOfRange { .. }
-                | SceneError::BadMesh { .. }
-                | SceneError::NoSuchObstacle { .. } => shape.to_owned(),
-            };
-            Error::invalid(
-                format!("{prefix}add_obstacles[{index}].{within}"),
-                source.to_string(),
-            )
-        }
+        } => obstacle_error(&format!("{prefix}add_obstacles[{index}]"), shape, &source),
+        EditError::Replacement {
+            index,
+            shape,
+            source,
+        } => obstacle_error(
+            &format!("{prefix}replace_obstacles[{index}]"),
+            shape,
+            &source,
+        ),
+        e @ EditError::AmbiguousName { index, .. } => Error::invalid(
+            format!("{prefix}replace_obstacles[{index}].name"),
+            e.to_string(),
+        ),
     }
+}
+
+/// A refused obstacle as the field that holds the offending quantity, under `field` (the
+/// obstacle's own field, e.g. `add_obstacles[2]`).
+fn obstacle_error(field: &str, shape: &str, source: &SceneError) -> Error {
+    // The scene names the quantity; the message names the field that holds it.
+    let within = match source {
+        SceneError::NotFinite { what, .. } | SceneError::NonPositive { what, .. } => match *what {
+            "world_from_shape" => "world_from_shape".to_owned(),
+            "hull point" | "cloud point" => format!("{shape}.points"),
+            "mesh vertex" => format!("{shape}.vertices"),
+            w => format!("{shape}.{w}"),
+        },
+        SceneError::DegenerateHull { .. } | SceneError::EmptyCloud { .. } => {
+            format!("{shape}.points")
+        }
+        SceneError::ZeroNormal { .. } => format!("{shape}.normal"),
+        SceneError::EmptyMesh { .. }
+        | SceneError::MeshIndexOutOfRange { .. }
+        | SceneError::BadMesh { .. }
+        | SceneError::NoSuchObstacle { .. } => shape.to_owned(),
+    };
+    Error::invalid(format!("{field}.{within}"), source.to_string())
 }
 
 /// A world's content as a message.

@@ -737,6 +737,7 @@ fn put_world(
         replace_planes: true,
         planes: r.planes,
         clear_obstacles: true,
+        replace_obstacles: Vec::new(),
     };
     let w = state.worlds.put(
         &r.world,

@@ -16,10 +16,16 @@
 //! - cuboid, cylinder with the core outside: `min_t ‖p(t) − π(p(t))‖ − r`, π the exact
 //!   closed-form nearest point of the solid; the distance to a convex set is convex along a
 //!   line, so a golden-section search on `t ∈ [0, 1]` finds the minimum;
-//! - convex hull, triangle mesh, and a cuboid or cylinder with the core touching or inside:
-//!   parry3d-f64 `contact` (GJK, EPA when penetrating) between the obstacle — *first*, as
-//!   STACK.md P7 requires — and the link's core segment, with the influence distance (plus r)
-//!   as the prediction distance.
+//! - triangle mesh: the exact segment–triangle distance to the nearest triangle, found by a
+//!   best-first search of the mesh's box tree pruned by the best distance so far and by the
+//!   influence distance (plus r), so its cost grows with the triangles near the link, not with
+//!   the mesh; inside a closed mesh it is negative ([`mesh`](mod@crate::world::mesh));
+//! - point cloud (balls of radius ρ about points c_i): `min_i ‖p*_i − c_i‖ − ρ − r`, by the same
+//!   search over the cloud's box tree;
+//! - convex hull, and a cuboid or cylinder with the core touching or inside: parry3d-f64
+//!   `contact` (GJK, EPA when penetrating) between the obstacle — *first*, as STACK.md P7
+//!   requires — and the link's core segment, with the influence distance (plus r) as the
+//!   prediction distance.
 //!
 //! **Influence.** A pair is reported iff its clearance is ≤ the influence distance. Pairs whose
 //! world AABBs (the AABB distance is a lower bound on the true distance) are farther apart
@@ -37,8 +43,8 @@
 //! **Edge cases.** Where the closest points are not unique (a segment parallel to a half-space
 //! or to a capsule core, a link core crossing a ball centre or another core) the reported
 //! normal and slope are one valid choice (a one-sided derivative). When the normal is
-//! undefined it is reported as zero, and so is the slope. A triangle mesh is a surface: a link
-//! wholly inside a closed mesh is not detected.
+//! undefined it is reported as zero, and so is the slope (a core touching or crossing a mesh
+//! triangle: clearance −r, normal zero).
 
 use parry3d_f64::math::Pose as PPose;
 use parry3d_f64::query;
@@ -440,7 +446,7 @@ fn closest_on_segment(a: &Vec3, b: &Vec3, c: &Vec3) -> Real {
 /// `p2 + t (q2 − p2)`, each in [0, 1]: minimise over `s` the distance from the first segment to
 /// the second, handling point-like and parallel segments (for parallel ones `s = 0` unless
 /// clamping of `t` moves it, which is one of the closest pairs).
-fn closest_segment_segment(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (Real, Real) {
+pub(crate) fn closest_segment_segment(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (Real, Real) {
     let d1 = q1 - p1;
     let d2 = q2 - p2;
     let r = p1 - p2;
@@ -576,6 +582,25 @@ fn pair_clearance(
             };
             convex_search(link, residual, |v| rotation * v)
                 .or_else(|| general_clearance(shape, pose, obstacle_box, link, link_box, influence))
+        }
+        Prepared::Mesh(mesh) => {
+            let hit = mesh.signed_distance(&link.a, &link.b, influence + link.radius)?;
+            Some(Hit {
+                value: hit.distance - link.radius,
+                normal: hit.normal,
+                t: hit.t,
+            })
+        }
+        Prepared::Cloud(cloud) => {
+            let hit = cloud.nearest(&link.a, &link.b, influence + link.radius)?;
+            let (normal, _) = direction_or(link.point_at(hit.t) - hit.centre, || {
+                any_perpendicular(&(link.b - link.a))
+            });
+            Some(Hit {
+                value: hit.distance - link.radius,
+                normal,
+                t: hit.t,
+            })
         }
         Prepared::General { shape, pose } => {
             general_clearance(shape, pose, obstacle_box, link, link_box, influence)
@@ -1022,14 +1047,6 @@ mod tests {
                 radius: 0.1,
             },
             ObstacleShape::ConvexHull { points: hull },
-            ObstacleShape::TriMesh {
-                vertices: vec![
-                    Vec3::new(-0.3, -0.3, 0.0),
-                    Vec3::new(0.3, -0.3, 0.0),
-                    Vec3::new(0.0, 0.4, 0.0),
-                ],
-                indices: vec![[0, 1, 2]],
-            },
         ];
         let mut rng = Lcg(3);
         let mut apart = 0;
@@ -1329,6 +1346,39 @@ mod tests {
     }
 
     fn random_shape(rng: &mut Lcg) -> ObstacleShape {
+        match rng.index(8) {
+            6 => {
+                // A bumpy open patch of 2 × 4 × 4 triangles.
+                let n = 4;
+                let step = 0.08;
+                let mut vertices = Vec::new();
+                for i in 0..=n {
+                    for j in 0..=n {
+                        vertices.push(Vec3::new(
+                            step * (i as Real - 2.0),
+                            step * (j as Real - 2.0),
+                            rng.uniform(-0.03, 0.03),
+                        ));
+                    }
+                }
+                let at = |i: usize, j: usize| (i * (n + 1) + j) as u32;
+                let mut indices = Vec::new();
+                for i in 0..n {
+                    for j in 0..n {
+                        indices.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                        indices.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+                    }
+                }
+                return ObstacleShape::TriMesh { vertices, indices };
+            }
+            7 => {
+                return ObstacleShape::PointCloud {
+                    points: (0..40).map(|_| rng.vec(0.12)).collect(),
+                    radius: rng.uniform(0.005, 0.03),
+                };
+            }
+            _ => {}
+        }
         match rng.index(6) {
             0 => ObstacleShape::Ball {
                 radius: rng.uniform(0.02, 0.15),

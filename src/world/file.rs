@@ -105,6 +105,12 @@ enum ObstacleToml {
         pose: Option<PoseToml>,
         normal: [Real; 3],
     },
+    PointCloud {
+        name: Option<String>,
+        pose: Option<PoseToml>,
+        points: Vec<[Real; 3]>,
+        radius: Real,
+    },
 }
 
 impl ObstacleToml {
@@ -174,6 +180,19 @@ impl ObstacleToml {
             ObstacleToml::HalfSpace { name, pose, normal } => {
                 (name, pose, ObstacleShape::HalfSpace { normal: v(normal) })
             }
+            ObstacleToml::PointCloud {
+                name,
+                pose,
+                points,
+                radius,
+            } => (
+                name,
+                pose,
+                ObstacleShape::PointCloud {
+                    points: points.into_iter().map(v).collect(),
+                    radius,
+                },
+            ),
         }
     }
 }
@@ -297,6 +316,10 @@ pub fn parse_world_file(text: &str, json: bool, file: &Path) -> Result<WorldFile
             }
             EditError::Obstacle { index, source, .. } => {
                 invalid(keys[index].clone(), source.to_string())
+            }
+            // A world file only adds; replacements come through world updates.
+            e @ (EditError::Replacement { .. } | EditError::AmbiguousName { .. }) => {
+                invalid("obstacle".into(), e.to_string())
             }
         })?;
     Ok(WorldFile { world, robots })

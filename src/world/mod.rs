@@ -5,8 +5,13 @@
 //! - [`clearance`](mod@clearance): the links as world-frame capsules (S–E, E–W, W–tool), the signed clearance
 //!   of each link–obstacle pair (negative when penetrating) within an influence distance, and
 //!   its derivative in the elbow angle α for the resolver's linearisation.
+//! - [`mesh`] and [`cloud`]: triangle meshes (open surfaces or closed solids) and point clouds
+//!   in box trees, whose clearance costs logarithmically in their size.
 
+mod bvh;
 pub mod clearance;
+pub mod cloud;
+pub mod mesh;
 pub mod scene;
 
 pub use clearance::{

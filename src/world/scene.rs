@@ -9,8 +9,13 @@
 //! Every change (add, replace, remove, clear) bumps [`Scene::version`], so a caller can cache
 //! results keyed on it.
 
+use std::sync::Arc;
+
 use parry3d_f64::math::{Pose as PPose, Rotation as PRotation, Vector as PVector};
 use parry3d_f64::shape::SharedShape;
+
+use crate::world::cloud::CloudTree;
+use crate::world::mesh::MeshTree;
 
 use crate::math::{Mat3, Pose, Real, Vec3};
 
@@ -55,8 +60,11 @@ pub enum ObstacleShape {
         /// The points, shape frame, metres; finite.
         points: Vec<Vec3>,
     },
-    /// A triangle mesh, treated as a *surface* (thin shell): clearance is measured to the
-    /// nearest triangle, and a link wholly inside a closed mesh is not seen as penetrating.
+    /// A triangle mesh. A *closed* mesh (watertight and consistently oriented: every edge
+    /// shared by exactly two triangles running along it in opposite directions) bounds a solid
+    /// on the side its triangle normals `(v1 − v0) × (v2 − v0)` point away from, and a link
+    /// inside it is penetrating; any other mesh is an open surface (thin shell), and only its
+    /// triangles are obstacles. See [`mesh`](mod@crate::world::mesh).
     TriMesh {
         /// Vertices, shape frame, metres; finite, at least one.
         vertices: Vec<Vec3>,
@@ -72,11 +80,21 @@ pub enum ObstacleShape {
         /// Outward normal, shape frame; finite and non-zero (normalised on insertion).
         normal: Vec3,
     },
+    /// Sensor points, each the centre of a ball of radius `radius`: the obstacle is the union
+    /// of the balls. Meant to be replaced by name at sensor rate
+    /// ([`WorldEdit::replace_obstacles`](crate::world::WorldEdit::replace_obstacles)).
+    PointCloud {
+        /// The points, shape frame, metres; finite, at least one.
+        points: Vec<Vec3>,
+        /// Radius of every point's ball, metres; finite and > 0 (the sensor's resolution or
+        /// noise, so that the balls cover the surface they sample).
+        radius: Real,
+    },
 }
 
 impl ObstacleShape {
     /// The kind's key in world files and the proto (`cuboid`, `ball`, `capsule`, `cylinder`,
-    /// `convex_hull`, `tri_mesh`, `half_space`).
+    /// `convex_hull`, `tri_mesh`, `half_space`, `point_cloud`).
     pub fn key(&self) -> &'static str {
         match self {
             ObstacleShape::Cuboid { .. } => "cuboid",
@@ -86,6 +104,7 @@ impl ObstacleShape {
             ObstacleShape::ConvexHull { .. } => "convex_hull",
             ObstacleShape::TriMesh { .. } => "tri_mesh",
             ObstacleShape::HalfSpace { .. } => "half_space",
+            ObstacleShape::PointCloud { .. } => "point_cloud",
         }
     }
 
@@ -99,6 +118,7 @@ impl ObstacleShape {
             ObstacleShape::ConvexHull { .. } => "convex hull",
             ObstacleShape::TriMesh { .. } => "triangle mesh",
             ObstacleShape::HalfSpace { .. } => "half-space",
+            ObstacleShape::PointCloud { .. } => "point cloud",
         }
     }
 }
@@ -182,13 +202,19 @@ pub enum SceneError {
         /// How many vertices there are.
         vertices: usize,
     },
-    /// parry refused the mesh for another reason.
+    /// A mesh too large to index (more than 2²⁹ triangles), or another structural reason.
     #[error("obstacle {name:?}: triangle mesh rejected: {reason}")]
     BadMesh {
         /// The obstacle's name.
         name: String,
-        /// parry's reason.
+        /// Why.
         reason: String,
+    },
+    /// A point cloud without points.
+    #[error("obstacle {name:?}: point cloud has no points; needs at least one")]
+    EmptyCloud {
+        /// The obstacle's name.
+        name: String,
     },
     /// A half-space normal of (near) zero length.
     #[error("obstacle {name:?}: half-space normal has length {length:e}; it must be non-zero")]
@@ -263,6 +289,10 @@ pub(crate) enum Prepared {
     /// A half-space: unit outward world normal `n` and offset `d`, signed distance of `x` is
     /// `n · x − d` (negative inside the solid).
     HalfSpace { normal: Vec3, offset: Real },
+    /// A triangle mesh: world-frame triangles in a box tree.
+    Mesh(MeshTree),
+    /// A point cloud: world-frame ball centres in a box tree.
+    Cloud(CloudTree),
     /// Anything else: parry's shape at its parry pose.
     General { shape: SharedShape, pose: PPose },
 }
@@ -299,7 +329,9 @@ pub(crate) struct Entry {
 /// ```
 #[derive(Debug, Clone, Default)]
 pub struct Scene {
-    entries: Vec<Entry>,
+    /// Shared, so that copying a scene to change one obstacle (a world update) copies pointers,
+    /// not meshes.
+    entries: Vec<Arc<Entry>>,
     version: u64,
 }
 
@@ -330,7 +362,7 @@ impl Scene {
     /// hull, an empty mesh or one with out-of-range indices, or a zero half-space normal.
     pub fn add(&mut self, obstacle: Obstacle) -> Result<usize, SceneError> {
         let entry = prepare(obstacle)?;
-        self.entries.push(entry);
+        self.entries.push(Arc::new(entry));
         self.version += 1;
         Ok(self.entries.len() - 1)
     }
@@ -345,9 +377,9 @@ impl Scene {
             return Err(SceneError::NoSuchObstacle { index, len });
         }
         let entry = prepare(obstacle)?;
-        let old = std::mem::replace(&mut self.entries[index], entry);
+        let old = std::mem::replace(&mut self.entries[index], Arc::new(entry));
         self.version += 1;
-        Ok(old.obstacle)
+        Ok(Arc::unwrap_or_clone(old).obstacle)
     }
 
     /// Removes obstacle `index` and returns it; later obstacles move down one index.
@@ -361,7 +393,7 @@ impl Scene {
         }
         let old = self.entries.remove(index);
         self.version += 1;
-        Ok(old.obstacle)
+        Ok(Arc::unwrap_or_clone(old).obstacle)
     }
 
     /// Removes every obstacle (the version is bumped even if the scene was empty).
@@ -406,9 +438,18 @@ impl Scene {
         self.entries.get(index).map(|e| e.aabb)
     }
 
+    /// Whether obstacle `index` is a closed triangle mesh (a solid whose inside is penetration);
+    /// `Some(false)` for an open one, `None` for other shapes or a bad index.
+    pub fn mesh_is_closed(&self, index: usize) -> Option<bool> {
+        match &self.entries.get(index)?.prepared {
+            Prepared::Mesh(m) => Some(m.is_closed()),
+            _ => None,
+        }
+    }
+
     /// The prepared entries, for the clearance queries.
     #[inline]
-    pub(crate) fn entries(&self) -> &[Entry] {
+    pub(crate) fn entries(&self) -> &[Arc<Entry>] {
         &self.entries
     }
 }
@@ -433,6 +474,12 @@ pub(crate) fn to_parry_pose(p: &Pose) -> PPose {
         to_parry_vector(&p.translation.vector),
         PRotation::from_xyzw(q.i, q.j, q.k, q.w),
     )
+}
+
+/// A shape-frame point in the world frame.
+#[inline]
+fn to_world(pose: &Pose, v: &Vec3) -> Vec3 {
+    pose.rotation * v + pose.translation.vector
 }
 
 fn finite3(v: &Vec3) -> bool {
@@ -607,13 +654,29 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
                     }
                 }
             }
-            let verts: Vec<PVector> = vertices.iter().map(to_parry_vector).collect();
-            let shape =
-                SharedShape::trimesh(verts, indices.clone()).map_err(|e| SceneError::BadMesh {
+            if indices.len() >= 1 << 29 {
+                return Err(SceneError::BadMesh {
                     name: name(),
-                    reason: e.to_string(),
-                })?;
-            general(shape)
+                    reason: format!("{} triangles; at most 2^29 are supported", indices.len()),
+                });
+            }
+            let world: Vec<Vec3> = vertices.iter().map(|v| to_world(pose, v)).collect();
+            let mesh = MeshTree::new(&world, indices);
+            let aabb = mesh.aabb();
+            (Prepared::Mesh(mesh), aabb)
+        }
+        ObstacleShape::PointCloud { points, radius } => {
+            positive("radius", *radius)?;
+            if points.is_empty() {
+                return Err(SceneError::EmptyCloud { name: name() });
+            }
+            if !points.iter().all(finite3) {
+                return Err(not_finite("cloud point"));
+            }
+            let world: Vec<Vec3> = points.iter().map(|v| to_world(pose, v)).collect();
+            let cloud = CloudTree::new(&world, *radius);
+            let aabb = cloud.aabb();
+            (Prepared::Cloud(cloud), aabb)
         }
         ObstacleShape::HalfSpace { normal } => {
             if !finite3(normal) {

@@ -96,6 +96,27 @@ pub enum EditError {
         /// Why.
         source: SceneError,
     },
+    /// Replacement `index` of the edit is malformed.
+    #[error("replacement obstacle {index}: {source}")]
+    Replacement {
+        /// Position in [`WorldEdit::replace_obstacles`].
+        index: usize,
+        /// Its shape's key ([`ObstacleShape::key`](crate::world::ObstacleShape::key)).
+        shape: &'static str,
+        /// Why.
+        source: SceneError,
+    },
+    /// Replacement `index` names an obstacle that several obstacles of the world share, so it
+    /// is not clear which one to replace.
+    #[error("replacement obstacle {index}: {count} obstacles are named {name:?}")]
+    AmbiguousName {
+        /// Position in [`WorldEdit::replace_obstacles`].
+        index: usize,
+        /// The name.
+        name: String,
+        /// How many obstacles have it.
+        count: usize,
+    },
 }
 
 /// One change to a world: the only way a [`World`] is built or changed from user input.
@@ -107,6 +128,11 @@ pub struct WorldEdit {
     pub clear_obstacles: bool,
     /// Obstacles appended, in order (world frame).
     pub add_obstacles: Vec<Obstacle>,
+    /// Applied after the above, in order: each replaces the obstacle of the same name, keeping
+    /// its index, or is appended when there is none of that name. Only the replaced obstacle is
+    /// prepared again (the others are shared with the world as it was), so a sensor's point
+    /// cloud can be replaced at sensor rate whatever else the world holds.
+    pub replace_obstacles: Vec<Obstacle>,
 }
 
 impl WorldEdit {
@@ -116,17 +142,28 @@ impl WorldEdit {
             planes: Some(planes),
             clear_obstacles: true,
             add_obstacles: obstacles,
+            replace_obstacles: Vec::new(),
         }
     }
 
-    /// How many obstacles `world` holds after this edit.
+    /// How many obstacles `world` holds after this edit (a replacement whose name is nowhere
+    /// before it counts as one more).
     pub fn obstacle_count_after(&self, world: &World) -> usize {
-        let kept = if self.clear_obstacles {
-            0
+        let kept: &[_] = if self.clear_obstacles {
+            &[]
         } else {
-            world.scene().len()
+            world.scene().entries()
         };
-        kept + self.add_obstacles.len()
+        let mut n = kept.len() + self.add_obstacles.len();
+        for (i, r) in self.replace_obstacles.iter().enumerate() {
+            let known = kept.iter().any(|e| e.obstacle.name == r.name)
+                || self.add_obstacles.iter().any(|o| o.name == r.name)
+                || self.replace_obstacles[..i].iter().any(|o| o.name == r.name);
+            if !known {
+                n += 1;
+            }
+        }
+        n
     }
 
     /// Applies the edit to `world`; every entry is validated before anything changes, so on
@@ -153,6 +190,7 @@ impl WorldEdit {
             world.scene().clone()
         };
         let mut scene = scene;
+        let mut changed = self.clear_obstacles || !self.add_obstacles.is_empty();
         for (index, o) in self.add_obstacles.into_iter().enumerate() {
             let shape = o.shape.key();
             scene.add(o).map_err(|source| EditError::Obstacle {
@@ -161,7 +199,35 @@ impl WorldEdit {
                 source,
             })?;
         }
-        if self.clear_obstacles || scene.len() != world.scene().len() {
+        for (index, o) in self.replace_obstacles.into_iter().enumerate() {
+            let shape = o.shape.key();
+            let mut named = scene
+                .obstacles()
+                .enumerate()
+                .filter(|(_, x)| x.name == o.name)
+                .map(|(i, _)| i);
+            let (first, more) = (named.next(), named.count());
+            let source = match (first, more) {
+                (Some(i), 0) => scene.replace(i, o).map(|_| ()).err(),
+                (None, _) => scene.add(o).map(|_| ()).err(),
+                (Some(_), more) => {
+                    return Err(EditError::AmbiguousName {
+                        index,
+                        name: o.name,
+                        count: more + 1,
+                    });
+                }
+            };
+            if let Some(source) = source {
+                return Err(EditError::Replacement {
+                    index,
+                    shape,
+                    source,
+                });
+            }
+            changed = true;
+        }
+        if changed {
             world.set_scene(scene);
         }
         if let Some(planes) = planes {
@@ -241,6 +307,7 @@ mod tests {
             }]),
             clear_obstacles: true,
             add_obstacles: vec![ball(0.2)],
+            ..WorldEdit::default()
         };
         assert!(matches!(
             bad_plane.apply(&mut w),
@@ -250,6 +317,7 @@ mod tests {
             planes: None,
             clear_obstacles: false,
             add_obstacles: vec![ball(0.2), ball(-1.0)],
+            ..WorldEdit::default()
         };
         assert!(matches!(
             bad_obstacle.apply(&mut w),

@@ -218,6 +218,47 @@ pub(crate) fn point_triangle_distance(p: &Vec3, t: &[Vec3; 3]) -> Real {
         .fold(Real::INFINITY, Real::min)
 }
 
+/// The distance from segment `a`–`b` to the nearest triangle of a mesh, by golden section
+/// along the segment for every triangle (the distance to one triangle is convex along a line).
+fn mesh_distance(a: &Vec3, b: &Vec3, vertices: &[Vec3], indices: &[[u32; 3]]) -> Real {
+    indices
+        .iter()
+        .map(|ix| {
+            let tri = ix.map(|i| vertices[i as usize]);
+            golden_min(|t| point_triangle_distance(&(a + (b - a) * t), &tri))
+        })
+        .fold(Real::INFINITY, Real::min)
+}
+
+/// Whether every directed edge of the mesh occurs once and its reverse once (watertight and
+/// consistently oriented).
+pub(crate) fn closed_mesh(indices: &[[u32; 3]]) -> bool {
+    let mut edges = std::collections::HashMap::new();
+    for t in indices {
+        for k in 0..3 {
+            *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0u32) += 1;
+        }
+    }
+    edges
+        .iter()
+        .all(|(&(i, j), &n)| n == 1 && i != j && edges.get(&(j, i)) == Some(&1))
+}
+
+/// The generalised winding number of a closed mesh about `p`: the sum of the solid angles of
+/// its triangles seen from `p` (Van Oosterom and Strackee) over 4π; 1 inside a mesh whose
+/// normals point outward, 0 outside.
+pub(crate) fn winding_number(p: &Vec3, vertices: &[Vec3], indices: &[[u32; 3]]) -> Real {
+    let mut sum = 0.0;
+    for t in indices {
+        let [a, b, c] = t.map(|i| vertices[i as usize] - p);
+        let (la, lb, lc) = (a.norm(), b.norm(), c.norm());
+        let num = a.dot(&b.cross(&c));
+        let den = la * lb * lc + a.dot(&b) * lc + b.dot(&c) * la + c.dot(&a) * lb;
+        sum += 2.0 * num.atan2(den);
+    }
+    sum / (4.0 * std::f64::consts::PI)
+}
+
 /// A convex polytope as the triangles of its boundary and its facet planes (outward unit normal
 /// `n`, offset `c`: inside is `n · x ≤ c`), found by brute force over every triple of points.
 pub(crate) struct Polytope {
@@ -333,13 +374,23 @@ impl<'a> Solid<'a> {
                 let hull = self.hull.as_ref().expect("built for hulls");
                 golden_min(|t| hull.sdf(&along(t)))
             }
-            ObstacleShape::TriMesh { vertices, indices } => indices
-                .iter()
-                .map(|ix| {
-                    let tri = ix.map(|i| vertices[i as usize]);
-                    golden_min(|t| point_triangle_distance(&along(t), &tri))
-                })
-                .fold(Real::INFINITY, Real::min),
+            ObstacleShape::TriMesh { vertices, indices } => {
+                let d = mesh_distance(&la, &lb, vertices, indices);
+                // A core apart from every triangle is wholly inside or wholly outside; inside a
+                // closed mesh it counts as penetrating by its distance to the surface.
+                if d > 0.0 && closed_mesh(indices) && winding_number(&la, vertices, indices) > 0.5 {
+                    -d
+                } else {
+                    d
+                }
+            }
+            ObstacleShape::PointCloud { points, radius } => {
+                points
+                    .iter()
+                    .map(|c| segment_point_distance(&la, &lb, c))
+                    .fold(Real::INFINITY, Real::min)
+                    - radius
+            }
         };
         d - r
     }

@@ -13,7 +13,7 @@ use super::Rng;
 use super::geometry::{IndependentArm, RawPlane, capsule_obstacle_clearance};
 
 /// Every obstacle kind a world may hold, by its world-file name.
-pub(crate) const OBSTACLE_KINDS: [&str; 7] = [
+pub(crate) const OBSTACLE_KINDS: [&str; 8] = [
     "ball",
     "cuboid",
     "capsule",
@@ -21,6 +21,7 @@ pub(crate) const OBSTACLE_KINDS: [&str; 7] = [
     "convex_hull",
     "tri_mesh",
     "half_space",
+    "point_cloud",
 ];
 
 /// A world as the user wrote it, world frame.
@@ -51,6 +52,10 @@ pub(crate) fn random_shape(rng: &mut Rng, kind: usize, size: Real) -> ObstacleSh
                 .map(|_| rng.direction() * s(rng))
                 .collect(),
         },
+        5 if rng.below(2) == 0 => {
+            let levels = 1 + rng.below(2);
+            closed_blob(rng, size, levels)
+        }
         5 => {
             // A small patch of a bumpy surface: an n × n grid of quads, two triangles each.
             let n = 1 + rng.below(3);
@@ -75,11 +80,71 @@ pub(crate) fn random_shape(rng: &mut Rng, kind: usize, size: Real) -> ObstacleSh
             }
             ObstacleShape::TriMesh { vertices, indices }
         }
-        _ => ObstacleShape::HalfSpace {
+        6 => ObstacleShape::HalfSpace {
             // Any length: the scene normalises a half-space's normal.
             normal: rng.direction() * rng.range(0.2, 5.0),
         },
+        _ => ObstacleShape::PointCloud {
+            // A scanned patch: points scattered over a bumpy disc, with a small radius.
+            points: (0..5 + rng.below(60))
+                .map(|_| {
+                    let d = rng.direction();
+                    Vec3::new(d.x * size, d.y * size, 0.2 * d.z * size)
+                })
+                .collect(),
+            radius: 0.1 * s(rng),
+        },
     }
+}
+
+/// A closed, outward-oriented triangle mesh of about `size` metres: an octahedron subdivided
+/// `levels` times, each vertex pushed out along its direction by a random factor (star-shaped
+/// about the origin, so it bounds a solid and does not cross itself).
+pub(crate) fn closed_blob(rng: &mut Rng, size: Real, levels: usize) -> ObstacleShape {
+    let mut vertices = vec![
+        Vec3::x(),
+        -Vec3::x(),
+        Vec3::y(),
+        -Vec3::y(),
+        Vec3::z(),
+        -Vec3::z(),
+    ];
+    // Counter-clockwise seen from outside.
+    let mut indices: Vec<[u32; 3]> = vec![
+        [0, 2, 4],
+        [2, 1, 4],
+        [1, 3, 4],
+        [3, 0, 4],
+        [2, 0, 5],
+        [1, 2, 5],
+        [3, 1, 5],
+        [0, 3, 5],
+    ];
+    for _ in 0..levels {
+        let mut mid = std::collections::HashMap::new();
+        let mut next = Vec::new();
+        for t in &indices {
+            let mut m = [0u32; 3];
+            for k in 0..3 {
+                let (i, j) = (t[k], t[(k + 1) % 3]);
+                m[k] = *mid.entry((i.min(j), i.max(j))).or_insert_with(|| {
+                    vertices
+                        .push(((vertices[i as usize] + vertices[j as usize]) * 0.5).normalize());
+                    (vertices.len() - 1) as u32
+                });
+            }
+            next.push([t[0], m[0], m[2]]);
+            next.push([m[0], t[1], m[1]]);
+            next.push([m[2], m[1], t[2]]);
+            next.push([m[0], m[1], m[2]]);
+        }
+        indices = next;
+    }
+    let vertices = vertices
+        .into_iter()
+        .map(|v| v * size * rng.range(0.6, 1.0))
+        .collect();
+    ObstacleShape::TriMesh { vertices, indices }
 }
 
 impl RawWorld {
@@ -261,6 +326,12 @@ impl RawWorld {
                 ObstacleShape::HalfSpace { normal } => {
                     writeln!(s, "shape = \"half_space\"\nnormal = {}", v(normal)).unwrap()
                 }
+                ObstacleShape::PointCloud { points, radius } => writeln!(
+                    s,
+                    "shape = \"point_cloud\"\npoints = [{}]\nradius = {radius:?}",
+                    list(points)
+                )
+                .unwrap(),
             }
         }
         s
@@ -352,6 +423,10 @@ pub(crate) fn pb_obstacle(o: &Obstacle) -> pb::Obstacle {
         }),
         ObstacleShape::HalfSpace { normal } => Shape::HalfSpace(po::HalfSpace {
             normal: Some(pb_vec(normal)),
+        }),
+        ObstacleShape::PointCloud { points, radius } => Shape::PointCloud(po::PointCloud {
+            points: points.iter().map(pb_vec).collect(),
+            radius: *radius,
         }),
     };
     pb::Obstacle {

@@ -1,0 +1,240 @@
+//! Large meshes and point clouds: one online resolver step of iiwa 14 along a smooth path with a
+//! world holding one wavy sheet of 10³, 10⁴, 10⁵ or 10⁶ triangles (or a 10⁵-point cloud on the
+//! same sheet) 5–20 cm from the nearest link over the whole path; inserting a 10⁶-triangle mesh
+//! into a world; and replacing a 10⁵-point cloud by name in a world that also holds the
+//! 10⁶-triangle mesh (the copy of the world a service update makes, plus the edit).
+//!
+//! The sheet is a height field over a 2 m square centred under the base, with smooth relief
+//! (3 cm, wavelength about 0.4 m), lifted so that the path's smallest link clearance is 5 cm;
+//! the setup prints the clearance range over the path, which must lie in [5, 20] cm.
+
+use std::hint::black_box;
+
+use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use elbowroom::kinematics::{arm_points, base_from_tool, forward_kinematics};
+use elbowroom::math::{JointVector, Pose, Real, Vec3};
+use elbowroom::redundancy::{Command, Outcome, Resolver, ResolverSettings};
+use elbowroom::robot::{ArmModel, preset};
+use elbowroom::world::{LinkCapsules, Obstacle, ObstacleShape, World, WorldEdit, clearance_into};
+
+/// The relief of the sheet at (x, y), metres.
+fn relief(x: Real, y: Real) -> Real {
+    0.03 * ((x * 15.0).sin() * (y * 13.0).cos())
+}
+
+/// A height-field mesh of about `triangles` triangles over [−1, 1]² at height `z0 + relief`.
+fn sheet(triangles: usize, z0: Real) -> ObstacleShape {
+    let n = ((triangles as Real / 2.0).sqrt().round() as usize).max(1);
+    let step = 2.0 / n as Real;
+    let mut vertices = Vec::with_capacity((n + 1) * (n + 1));
+    for i in 0..=n {
+        for j in 0..=n {
+            let (x, y) = (-1.0 + step * i as Real, -1.0 + step * j as Real);
+            vertices.push(Vec3::new(x, y, z0 + relief(x, y)));
+        }
+    }
+    let at = |i: usize, j: usize| (i * (n + 1) + j) as u32;
+    let mut indices = Vec::with_capacity(2 * n * n);
+    for i in 0..n {
+        for j in 0..n {
+            indices.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+            indices.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+        }
+    }
+    ObstacleShape::TriMesh { vertices, indices }
+}
+
+/// `count` points on the same sheet (a seeded scatter), balls of 5 mm.
+fn cloud(count: usize, z0: Real, seed: u64) -> ObstacleShape {
+    let mut s = seed;
+    let mut next = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as Real / (1u64 << 53) as Real * 2.0 - 1.0
+    };
+    let points = (0..count)
+        .map(|_| {
+            let (x, y) = (next(), next());
+            Vec3::new(x, y, z0 + relief(x, y))
+        })
+        .collect();
+    ObstacleShape::PointCloud {
+        points,
+        radius: 0.005,
+    }
+}
+
+/// The resolver bench's smooth path (joints on slow sines around a mid configuration), with
+/// the configurations.
+fn smooth_path(arm: &ArmModel, n: usize, dt: Real) -> Vec<(JointVector, Pose)> {
+    let mid = JointVector::from([0.2, 0.6, -0.3, -1.3, 0.4, 0.9, 0.1]);
+    (0..n)
+        .map(|k| {
+            let t = k as Real * dt;
+            let q = JointVector::from_fn(|j, _| mid[j] + 0.3 * (0.7 * t + j as Real).sin());
+            (q, forward_kinematics(arm, &q))
+        })
+        .collect()
+}
+
+/// The smallest and largest over the path of the least link clearance to `world`.
+fn clearance_range(arm: &ArmModel, world: &World, path: &[(JointVector, Pose)]) -> (Real, Real) {
+    let mut buf = Vec::new();
+    let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
+    for (q, _) in path.iter().step_by(20) {
+        let p = arm_points(arm, q);
+        let tool = base_from_tool(arm, q).translation.vector;
+        let links = LinkCapsules::from_points(arm, &p.shoulder, &p.elbow, &p.wrist, &tool);
+        buf.clear();
+        let m = clearance_into(world.scene(), &links, Real::INFINITY, &mut buf)
+            .min
+            .expect("one obstacle")
+            .value;
+        lo = lo.min(m);
+        hi = hi.max(m);
+    }
+    (lo, hi)
+}
+
+/// The height that puts the path's least clearance to a flat sheet at 5 cm above its relief.
+fn sheet_height(arm: &ArmModel, path: &[(JointVector, Pose)]) -> Real {
+    let probe = World::from_parts(
+        vec![],
+        [Obstacle::new("probe", sheet(2_000, 0.0), Pose::identity())],
+    )
+    .expect("the probe sheet is valid");
+    let (lo, _) = clearance_range(arm, &probe, path);
+    lo - 0.05
+}
+
+fn step_bench(
+    c: &mut Criterion,
+    name: &str,
+    arm: &ArmModel,
+    world: &World,
+    path: &[(JointVector, Pose)],
+    dt: Real,
+) {
+    let (lo, hi) = clearance_range(arm, world, path);
+    eprintln!("{name}: link clearance over the path {lo:.3} .. {hi:.3} m");
+    assert!(
+        lo >= 0.049 && hi <= 0.2,
+        "{name}: the sheet is not 5–20 cm from the arm ({lo} .. {hi})"
+    );
+    let mut r = Resolver::new(arm, ResolverSettings::default()).expect("iiwa14 is valid");
+    let (mut k, mut ok, mut total) = (0usize, 0usize, 0usize);
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            k = (k + 1) % path.len();
+            if k == 0 {
+                r.set_state(None);
+            }
+            let sol = r
+                .step(
+                    world,
+                    &Command {
+                        base_from_flange: path[k].1,
+                        dt,
+                        preferred_alpha: None,
+                    },
+                )
+                .expect("a valid command");
+            total += 1;
+            ok += usize::from(sol.outcome == Outcome::Ok);
+            black_box(sol)
+        })
+    });
+    eprintln!("{name}: {ok} of {total} steps Ok");
+}
+
+fn meshes(c: &mut Criterion) {
+    let arm = preset("iiwa14").expect("the iiwa14 preset exists");
+    let dt = 0.001;
+    let path = smooth_path(&arm, 4000, dt);
+    let z0 = sheet_height(&arm, &path);
+    for (label, n) in [
+        ("1e3", 1_000),
+        ("1e4", 10_000),
+        ("1e5", 100_000),
+        ("1e6", 1_000_000),
+    ] {
+        let world = World::from_parts(
+            vec![],
+            [Obstacle::new("sheet", sheet(n, z0), Pose::identity())],
+        )
+        .expect("the sheet is valid");
+        step_bench(
+            c,
+            &format!("meshes/step_mesh_{label}"),
+            &arm,
+            &world,
+            &path,
+            dt,
+        );
+    }
+    let world = World::from_parts(
+        vec![],
+        [Obstacle::new(
+            "scan",
+            cloud(100_000, z0, 5),
+            Pose::identity(),
+        )],
+    )
+    .expect("the cloud is valid");
+    step_bench(c, "meshes/step_cloud_1e5", &arm, &world, &path, dt);
+
+    let mut g = c.benchmark_group("meshes");
+    g.sample_size(10);
+    let big = Obstacle::new("sheet", sheet(1_000_000, z0), Pose::identity());
+    g.bench_function("insert_mesh_1e6", |b| {
+        b.iter_batched(
+            || WorldEdit {
+                add_obstacles: vec![big.clone()],
+                ..WorldEdit::default()
+            },
+            |edit| {
+                let mut w = World::new();
+                edit.apply(&mut w).expect("the sheet is valid");
+                black_box(w)
+            },
+            BatchSize::LargeInput,
+        )
+    });
+    let mut world = World::from_parts(
+        vec![],
+        [
+            big.clone(),
+            Obstacle::new("scan", cloud(100_000, z0, 6), Pose::identity()),
+        ],
+    )
+    .expect("the world is valid");
+    let mut seed = 7;
+    g.sample_size(30);
+    g.bench_function("replace_cloud_1e5", |b| {
+        b.iter_batched(
+            || {
+                seed += 1;
+                WorldEdit {
+                    replace_obstacles: vec![Obstacle::new(
+                        "scan",
+                        cloud(100_000, z0, seed),
+                        Pose::identity(),
+                    )],
+                    ..WorldEdit::default()
+                }
+            },
+            |edit| {
+                // What a service update does: copy the current world, edit the copy.
+                let mut next = World::clone(&world);
+                edit.apply(&mut next).expect("the cloud is valid");
+                world = black_box(next);
+            },
+            BatchSize::LargeInput,
+        )
+    });
+    g.finish();
+}
+
+criterion_group!(benches, meshes);
+criterion_main!(benches);

@@ -1,0 +1,338 @@
+//! A bounding-box hierarchy over many small world-frame primitives (the triangles of a mesh,
+//! the points of a cloud), and the best-first nearest search the clearance queries run on it.
+//!
+//! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
+//! (21 bits per axis over the set's bounds), cut into buckets of [`BUCKET`] consecutive
+//! primitives, and the buckets are the leaves of a complete binary tree stored as an implicit
+//! heap: node `k` has children `2k + 1` and `2k + 2`, and the last `leaves` nodes (a power of
+//! two, padded with empty boxes) are the buckets in order. Building is a sort plus two linear
+//! passes, O(n log n) and a few allocations; the tree holds no pointers, so a query is an index
+//! walk over two flat arrays.
+//!
+//! **Query.** [`BoxTree::nearest`] visits the nodes whose lower bound (supplied by the caller,
+//! in metres) is below the best value found so far, the nearer child first, and hands each
+//! surviving bucket to the caller, who may lower the best value. Started from a finite bound
+//! (the influence distance) it prunes everything farther; started from infinity it is an exact
+//! nearest search. The work is that of the buckets whose boxes come within the final best value
+//! of the query, plus their ancestors: logarithmic in the number of primitives for a query
+//! away from a surface whose triangles are small against that distance.
+
+use crate::math::{Real, Vec3};
+use crate::world::scene::WorldAabb;
+
+/// Primitives per leaf bucket.
+pub(crate) const BUCKET: usize = 4;
+
+/// Capacity of the traversal stack; the tree is at most 32 levels deep (at most 2³² buckets),
+/// and a depth-first walk holds at most one deferred sibling per level.
+const STACK: usize = 64;
+
+/// The box that contains nothing: its distance to anything is infinite.
+const EMPTY: WorldAabb = WorldAabb {
+    mins: Vec3::new(Real::INFINITY, Real::INFINITY, Real::INFINITY),
+    maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
+};
+
+/// An implicit binary tree of world boxes over primitives sorted along a Morton curve.
+#[derive(Debug, Clone)]
+pub(crate) struct BoxTree {
+    /// Node boxes in heap order; the last `leaves` are the buckets.
+    boxes: Vec<WorldAabb>,
+    /// How many leaves (a power of two, ≥ 1).
+    leaves: usize,
+    /// How many primitives.
+    count: usize,
+}
+
+/// Interleaves the low 21 bits of `x` with two zero bits between each.
+#[inline]
+fn spread(x: u64) -> u64 {
+    let mut x = x & 0x1f_ffff;
+    x = (x | (x << 32)) & 0x001f_0000_0000_ffff;
+    x = (x | (x << 16)) & 0x001f_0000_ff00_00ff;
+    x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
+    x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
+    x = (x | (x << 2)) & 0x1249_2492_4924_9249;
+    x
+}
+
+impl BoxTree {
+    /// Builds the tree over `count` primitives whose world boxes `bounds(i)` gives, and returns
+    /// it with the order in which the caller must store the primitives: position `k` of the
+    /// sorted set is the caller's primitive `order[k]`. Bucket `j` holds sorted positions
+    /// `j * BUCKET .. min((j + 1) * BUCKET, count)`.
+    pub(crate) fn build(count: usize, bounds: impl Fn(usize) -> WorldAabb) -> (Self, Vec<u32>) {
+        assert!(
+            count <= u32::MAX as usize,
+            "primitive count exceeds u32 indices"
+        );
+        let centre = |b: &WorldAabb| (b.mins + b.maxs) * 0.5;
+        let mut lo = Vec3::repeat(Real::INFINITY);
+        let mut hi = Vec3::repeat(Real::NEG_INFINITY);
+        for i in 0..count {
+            let c = centre(&bounds(i));
+            lo = lo.inf(&c);
+            hi = hi.sup(&c);
+        }
+        let cells = ((1u64 << 21) - 1) as Real;
+        let scale = (hi - lo).map(|e| if e > 0.0 { cells / e } else { 0.0 });
+        let mut keys: Vec<(u64, u32)> = (0..count)
+            .map(|i| {
+                let q = (centre(&bounds(i)) - lo).component_mul(&scale);
+                let cell = |x: Real| x.clamp(0.0, cells) as u64;
+                let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
+                (code, i as u32)
+            })
+            .collect();
+        keys.sort_unstable();
+        let order: Vec<u32> = keys.into_iter().map(|(_, i)| i).collect();
+
+        let buckets = count.div_ceil(BUCKET).max(1);
+        let leaves = buckets.next_power_of_two();
+        let first_leaf = leaves - 1;
+        let mut boxes = vec![EMPTY; 2 * leaves - 1];
+        for (j, chunk) in order.chunks(BUCKET).enumerate() {
+            let b = &mut boxes[first_leaf + j];
+            for &i in chunk {
+                let p = bounds(i as usize);
+                b.mins = b.mins.inf(&p.mins);
+                b.maxs = b.maxs.sup(&p.maxs);
+            }
+        }
+        for k in (0..first_leaf).rev() {
+            let (l, r) = (&boxes[2 * k + 1], &boxes[2 * k + 2]);
+            boxes[k] = WorldAabb {
+                mins: l.mins.inf(&r.mins),
+                maxs: l.maxs.sup(&r.maxs),
+            };
+        }
+        (
+            BoxTree {
+                boxes,
+                leaves,
+                count,
+            },
+            order,
+        )
+    }
+
+    /// The box around every primitive (world frame, metres).
+    #[inline]
+    pub(crate) fn root(&self) -> WorldAabb {
+        self.boxes[0]
+    }
+
+    /// Best-first search: starting from `best` (metres, may be infinite), visits every bucket
+    /// whose box's `lower_bound` is below the current best, nearer subtrees first, and calls
+    /// `bucket(range, best)` with the bucket's sorted primitive range; `bucket` returns the new
+    /// best (≤ the one it was given). Returns the final best.
+    ///
+    /// `lower_bound(box)` must never exceed the value of any primitive inside `box`; then the
+    /// result is the minimum of `best` and the values of all primitives. No allocation.
+    #[inline]
+    pub(crate) fn nearest(
+        &self,
+        mut best: Real,
+        lower_bound: impl Fn(&WorldAabb) -> Real,
+        mut bucket: impl FnMut(std::ops::Range<usize>, Real) -> Real,
+    ) -> Real {
+        let first_leaf = self.leaves - 1;
+        let mut stack = [(0usize, 0.0 as Real); STACK];
+        let mut depth = 0;
+        let mut node = 0usize;
+        let mut bound = lower_bound(&self.boxes[0]);
+        loop {
+            if bound < best {
+                if node >= first_leaf {
+                    let j = node - first_leaf;
+                    let start = j * BUCKET;
+                    if start < self.count {
+                        best = bucket(start..(start + BUCKET).min(self.count), best);
+                    }
+                } else {
+                    let (l, r) = (2 * node + 1, 2 * node + 2);
+                    let (bl, br) = (lower_bound(&self.boxes[l]), lower_bound(&self.boxes[r]));
+                    let ((near, bn), (far, bf)) = if bl <= br {
+                        ((l, bl), (r, br))
+                    } else {
+                        ((r, br), (l, bl))
+                    };
+                    if bf < best {
+                        stack[depth] = (far, bf);
+                        depth += 1;
+                    }
+                    node = near;
+                    bound = bn;
+                    continue;
+                }
+            }
+            if depth == 0 {
+                return best;
+            }
+            depth -= 1;
+            (node, bound) = stack[depth];
+        }
+    }
+}
+
+/// A lower bound (metres) on the distance between the segment `a`–`b` (whose own box is
+/// `seg_box`) and anything inside `node`; infinite for the empty box.
+///
+/// The larger of two separating-axis gaps (the distance between two sets is at least the gap
+/// between their projections on any unit axis): the box–box gap (the three coordinate axes),
+/// and the gap along the unit axis `u` from the segment's point nearest the box centre towards
+/// that centre, where the box projects to `c·u ± Σ h_k |u_k|`. The second is tight for a thin
+/// box (a bucket of a flat patch of mesh) under a long segment, where the box–box gap is not.
+#[inline]
+pub(crate) fn segment_box_lower_bound(
+    a: &Vec3,
+    b: &Vec3,
+    seg_box: &WorldAabb,
+    node: &WorldAabb,
+) -> Real {
+    if node.mins.x > node.maxs.x {
+        return Real::INFINITY;
+    }
+    let gap = seg_box.distance(node);
+    let c = (node.mins + node.maxs) * 0.5;
+    let h = (node.maxs - node.mins) * 0.5;
+    let d = b - a;
+    let dd = d.norm_squared();
+    let t = if dd > 0.0 {
+        ((c - a).dot(&d) / dd).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let v = c - (a + d * t);
+    let len = v.norm();
+    if len.is_nan() || len <= 0.0 {
+        return gap;
+    }
+    let u = v / len;
+    let box_low = c.dot(&u) - (h.x * u.x.abs() + h.y * u.y.abs() + h.z * u.z.abs());
+    let seg_high = a.dot(&u).max(b.dot(&u));
+    gap.max(box_low - seg_high)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point_box(p: Vec3) -> WorldAabb {
+        WorldAabb { mins: p, maxs: p }
+    }
+
+    #[test]
+    fn nearest_equals_brute_force_and_visits_every_primitive_once_when_unpruned() {
+        let mut s = 0x1234_5678_u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for n in [1usize, 2, 3, 4, 5, 17, 64, 1000] {
+            let pts: Vec<Vec3> = (0..n).map(|_| Vec3::new(next(), next(), next())).collect();
+            let (tree, order) = BoxTree::build(n, |i| point_box(pts[i]));
+            let mut sorted_seen = vec![0u32; n];
+            for &i in &order {
+                sorted_seen[i as usize] += 1;
+            }
+            assert!(
+                sorted_seen.iter().all(|&c| c == 1),
+                "order is a permutation"
+            );
+            // Every primitive lies in its bucket's box and in the root.
+            for (k, &i) in order.iter().enumerate() {
+                let b = tree.boxes[tree.leaves - 1 + k / BUCKET];
+                let p = pts[i as usize];
+                assert!((0..3).all(|j| b.mins[j] <= p[j] && p[j] <= b.maxs[j]));
+                assert_eq!(tree.root().distance(&point_box(p)), 0.0);
+            }
+            // Unpruned: every primitive once.
+            let mut visits = vec![0u32; n];
+            tree.nearest(
+                Real::INFINITY,
+                |_| Real::NEG_INFINITY,
+                |r, best| {
+                    for k in r {
+                        visits[order[k] as usize] += 1;
+                    }
+                    best
+                },
+            );
+            assert!(visits.iter().all(|&c| c == 1));
+            for _ in 0..20 {
+                let q = Vec3::new(next(), next(), next()) * 1.5;
+                let want = pts
+                    .iter()
+                    .map(|p| (p - q).norm())
+                    .fold(Real::INFINITY, Real::min);
+                let qb = point_box(q);
+                let got = tree.nearest(
+                    Real::INFINITY,
+                    |b| segment_box_lower_bound(&q, &q, &qb, b),
+                    |r, mut best| {
+                        for k in r {
+                            best = best.min((pts[order[k] as usize] - q).norm());
+                        }
+                        best
+                    },
+                );
+                assert_eq!(got, want);
+                // A bound below the answer finds nothing better than the bound.
+                let capped = tree.nearest(
+                    want * 0.5,
+                    |b| segment_box_lower_bound(&q, &q, &qb, b),
+                    |r, mut best| {
+                        for k in r {
+                            best = best.min((pts[order[k] as usize] - q).norm());
+                        }
+                        best
+                    },
+                );
+                assert_eq!(capped, want * 0.5);
+            }
+        }
+    }
+
+    #[test]
+    fn the_segment_box_bound_never_exceeds_the_distance() {
+        let mut s = 99u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for _ in 0..2000 {
+            let a = Vec3::new(next(), next(), next());
+            let b = Vec3::new(next(), next(), next());
+            let c = Vec3::new(next(), next(), next());
+            let h = Vec3::new(next(), next(), next()).abs() * 0.3;
+            let node = WorldAabb {
+                mins: c - h,
+                maxs: c + h,
+            };
+            let seg_box = WorldAabb {
+                mins: a.inf(&b),
+                maxs: a.sup(&b),
+            };
+            let bound = segment_box_lower_bound(&a, &b, &seg_box, &node);
+            // Sample points of the box against sampled points of the segment; the bound must
+            // stay below every sampled distance.
+            for i in 0..=8 {
+                let p = a + (b - a) * (i as Real / 8.0);
+                for k in 0..27 {
+                    let f = Vec3::new(
+                        (k % 3) as Real - 1.0,
+                        ((k / 3) % 3) as Real - 1.0,
+                        (k / 9) as Real - 1.0,
+                    );
+                    let q = c + h.component_mul(&f);
+                    assert!(bound <= (p - q).norm() + 1e-15);
+                }
+            }
+        }
+    }
+}
