@@ -5,7 +5,7 @@
 //! 10⁶-triangle mesh (the copy of the world a service update makes, plus the edit).
 //!
 //! The sheet is a height field over a 2 m square centred under the base, with smooth relief
-//! (3 cm, wavelength about 0.4 m), lifted so that the path's smallest link clearance is 5 cm;
+//! (3 cm, wavelength about 0.4 m), lifted so that the path's smallest link clearance is ~6.5 cm;
 //! the setup prints the clearance range over the path, which must lie in [5, 20] cm.
 
 use std::hint::black_box;
@@ -97,7 +97,8 @@ fn clearance_range(arm: &ArmModel, world: &World, path: &[(JointVector, Pose)]) 
     (lo, hi)
 }
 
-/// The height that puts the path's least clearance to a flat sheet at 5 cm above its relief.
+/// The height that puts the path's least clearance to the sheet at about 6.5 cm (meshes of
+/// other resolutions follow the relief to within a centimetre).
 fn sheet_height(arm: &ArmModel, path: &[(JointVector, Pose)]) -> Real {
     let probe = World::from_parts(
         vec![],
@@ -105,7 +106,7 @@ fn sheet_height(arm: &ArmModel, path: &[(JointVector, Pose)]) -> Real {
     )
     .expect("the probe sheet is valid");
     let (lo, _) = clearance_range(arm, &probe, path);
-    lo - 0.05
+    lo - 0.065
 }
 
 fn step_bench(
@@ -119,7 +120,7 @@ fn step_bench(
     let (lo, hi) = clearance_range(arm, world, path);
     eprintln!("{name}: link clearance over the path {lo:.3} .. {hi:.3} m");
     assert!(
-        lo >= 0.049 && hi <= 0.2,
+        lo >= 0.05 && hi <= 0.2,
         "{name}: the sheet is not 5–20 cm from the arm ({lo} .. {hi})"
     );
     let mut r = Resolver::new(arm, ResolverSettings::default()).expect("iiwa14 is valid");

@@ -3,9 +3,10 @@
 //!
 //! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
 //! (21 bits per axis over the set's bounds), cut into buckets of [`BUCKET`] consecutive
-//! primitives, and the buckets are the leaves of a complete binary tree stored as an implicit
-//! heap: node `k` has children `2k + 1` and `2k + 2`, and the last `leaves` nodes (a power of
-//! two, padded with empty boxes) are the buckets in order. Building is a sort plus two linear
+//! primitives, and the buckets are the leaves (a power of two of them, padded with empty boxes)
+//! of a complete binary tree stored implicitly in pre-order: a node of a subtree of `h` levels
+//! at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is one
+//! contiguous block and a search that stays in one region of space stays in a few cache lines. Building is a sort plus two linear
 //! passes, O(n log n) and a few allocations; the tree holds no pointers, so a query is an index
 //! walk over two flat arrays.
 //!
@@ -32,6 +33,67 @@ const EMPTY: WorldAabb = WorldAabb {
     mins: Vec3::new(Real::INFINITY, Real::INFINITY, Real::INFINITY),
     maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
 };
+
+/// Sorts 63-bit Morton keys (with their payloads) by key: a least-significant-digit radix sort,
+/// seven passes of 9 bits, stable, linear in the count (a comparison sort of 10⁵ keys took
+/// most of a point cloud's build).
+fn radix_sort(keys: &mut Vec<(u64, u32)>) {
+    const BITS: u32 = 9;
+    const RADIX: usize = 1 << BITS;
+    let mut other = vec![(0u64, 0u32); keys.len()];
+    for pass in 0..7 {
+        let shift = pass * BITS;
+        let mut count = [0usize; RADIX];
+        for &(k, _) in keys.iter() {
+            count[((k >> shift) as usize) & (RADIX - 1)] += 1;
+        }
+        if count.contains(&keys.len()) {
+            // Every key has the same digit here: this pass would not move anything.
+            continue;
+        }
+        let mut at = 0;
+        for c in count.iter_mut() {
+            let n = *c;
+            *c = at;
+            at += n;
+        }
+        for &e in keys.iter() {
+            let d = ((e.0 >> shift) as usize) & (RADIX - 1);
+            other[count[d]] = e;
+            count[d] += 1;
+        }
+        std::mem::swap(keys, &mut other);
+    }
+}
+
+/// Fills `boxes[i..]` with the subtree of `levels` levels over the leaves from `first`, in
+/// pre-order, and returns its box.
+fn fill(
+    boxes: &mut [WorldAabb],
+    leaf_boxes: &[WorldAabb],
+    i: usize,
+    levels: u32,
+    first: usize,
+) -> WorldAabb {
+    let b = if levels == 1 {
+        leaf_boxes[first]
+    } else {
+        let l = fill(boxes, leaf_boxes, i + 1, levels - 1, first);
+        let r = fill(
+            boxes,
+            leaf_boxes,
+            i + (1 << (levels - 1)),
+            levels - 1,
+            first + (1 << (levels - 2)),
+        );
+        WorldAabb {
+            mins: l.mins.inf(&r.mins),
+            maxs: l.maxs.sup(&r.maxs),
+        }
+    };
+    boxes[i] = b;
+    b
+}
 
 /// An implicit binary tree of world boxes over primitives sorted along a Morton curve.
 #[derive(Debug, Clone)]
@@ -84,28 +146,22 @@ impl BoxTree {
                 (code, i as u32)
             })
             .collect();
-        keys.sort_unstable();
+        radix_sort(&mut keys);
         let order: Vec<u32> = keys.into_iter().map(|(_, i)| i).collect();
 
         let buckets = count.div_ceil(BUCKET).max(1);
         let leaves = buckets.next_power_of_two();
-        let first_leaf = leaves - 1;
-        let mut boxes = vec![EMPTY; 2 * leaves - 1];
+        let mut leaf_boxes = vec![EMPTY; leaves];
         for (j, chunk) in order.chunks(BUCKET).enumerate() {
-            let b = &mut boxes[first_leaf + j];
+            let b = &mut leaf_boxes[j];
             for &i in chunk {
                 let p = bounds(i as usize);
                 b.mins = b.mins.inf(&p.mins);
                 b.maxs = b.maxs.sup(&p.maxs);
             }
         }
-        for k in (0..first_leaf).rev() {
-            let (l, r) = (&boxes[2 * k + 1], &boxes[2 * k + 2]);
-            boxes[k] = WorldAabb {
-                mins: l.mins.inf(&r.mins),
-                maxs: l.maxs.sup(&r.maxs),
-            };
-        }
+        let mut boxes = vec![EMPTY; 2 * leaves - 1];
+        fill(&mut boxes, &leaf_boxes, 0, leaves.trailing_zeros() + 1, 0);
         (
             BoxTree {
                 boxes,
@@ -114,6 +170,23 @@ impl BoxTree {
             },
             order,
         )
+    }
+
+    /// The box of leaf `j`, found by descending the pre-order layout.
+    #[cfg(test)]
+    fn leaf_box(&self, j: usize) -> WorldAabb {
+        let (mut i, mut levels, mut first) = (0usize, self.leaves.trailing_zeros() + 1, 0usize);
+        while levels > 1 {
+            let half = 1 << (levels - 2);
+            if j < first + half {
+                i += 1;
+            } else {
+                i += 1 << (levels - 1);
+                first += half;
+            }
+            levels -= 1;
+        }
+        self.boxes[i]
     }
 
     /// The box around every primitive (world frame, metres).
@@ -136,33 +209,33 @@ impl BoxTree {
         lower_bound: impl Fn(&WorldAabb) -> Real,
         mut bucket: impl FnMut(std::ops::Range<usize>, Real) -> Real,
     ) -> Real {
-        let first_leaf = self.leaves - 1;
-        let mut stack = [(0usize, 0.0 as Real); STACK];
+        // A node is (index, levels of its subtree, first leaf under it).
+        let mut stack = [(0usize, 0u32, 0usize, 0.0 as Real); STACK];
         let mut depth = 0;
-        let mut node = 0usize;
+        let (mut node, mut levels, mut first) = (0usize, self.leaves.trailing_zeros() + 1, 0usize);
         let mut bound = lower_bound(&self.boxes[0]);
         loop {
             if bound < best {
-                if node >= first_leaf {
-                    let j = node - first_leaf;
-                    let start = j * BUCKET;
+                if levels == 1 {
+                    let start = first * BUCKET;
                     if start < self.count {
                         best = bucket(start..(start + BUCKET).min(self.count), best);
                     }
                 } else {
-                    let (l, r) = (2 * node + 1, 2 * node + 2);
+                    let (l, r) = (node + 1, node + (1 << (levels - 1)));
+                    let (fl, fr) = (first, first + (1 << (levels - 2)));
                     let (bl, br) = (lower_bound(&self.boxes[l]), lower_bound(&self.boxes[r]));
-                    let ((near, bn), (far, bf)) = if bl <= br {
-                        ((l, bl), (r, br))
+                    let ((near, fn_, bn), (far, ff, bf)) = if bl <= br {
+                        ((l, fl, bl), (r, fr, br))
                     } else {
-                        ((r, br), (l, bl))
+                        ((r, fr, br), (l, fl, bl))
                     };
+                    levels -= 1;
                     if bf < best {
-                        stack[depth] = (far, bf);
+                        stack[depth] = (far, levels, ff, bf);
                         depth += 1;
                     }
-                    node = near;
-                    bound = bn;
+                    (node, first, bound) = (near, fn_, bn);
                     continue;
                 }
             }
@@ -170,7 +243,7 @@ impl BoxTree {
                 return best;
             }
             depth -= 1;
-            (node, bound) = stack[depth];
+            (node, levels, first, bound) = stack[depth];
         }
     }
 }
@@ -244,7 +317,7 @@ mod tests {
             );
             // Every primitive lies in its bucket's box and in the root.
             for (k, &i) in order.iter().enumerate() {
-                let b = tree.boxes[tree.leaves - 1 + k / BUCKET];
+                let b = tree.leaf_box(k / BUCKET);
                 let p = pts[i as usize];
                 assert!((0..3).all(|j| b.mins[j] <= p[j] && p[j] <= b.maxs[j]));
                 assert_eq!(tree.root().distance(&point_box(p)), 0.0);
@@ -293,6 +366,29 @@ mod tests {
                 );
                 assert_eq!(capped, want * 0.5);
             }
+        }
+    }
+
+    #[test]
+    fn radix_sort_sorts_like_the_standard_sort() {
+        let mut s = 5u64;
+        for n in [0usize, 1, 2, 100, 5000] {
+            let mut keys: Vec<(u64, u32)> = (0..n)
+                .map(|i| {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    // Few distinct high digits, to exercise skipped passes and ties.
+                    (
+                        (s >> 1) & if i % 2 == 0 { 0x7fff } else { u64::MAX >> 1 },
+                        i as u32,
+                    )
+                })
+                .collect();
+            let mut want = keys.clone();
+            want.sort();
+            radix_sort(&mut keys);
+            assert_eq!(keys, want);
         }
     }
 

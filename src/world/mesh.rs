@@ -290,7 +290,18 @@ impl MeshTree {
                 };
                 let mut improved = false;
                 for k in range {
-                    let st = segment_triangle(a, b, &self.triangles[k]);
+                    let tri = &self.triangles[k];
+                    // The triangle's own box first: most of a bucket that survives the
+                    // tree's bound is farther than the best so far.
+                    let tri_box = WorldAabb {
+                        mins: tri[0].inf(&tri[1]).inf(&tri[2]),
+                        maxs: tri[0].sup(&tri[1]).sup(&tri[2]),
+                    };
+                    let bound = segment_box_lower_bound(a, b, &seg_box, &tri_box);
+                    if bound * bound > best2 {
+                        continue;
+                    }
+                    let st = segment_triangle(a, b, tri);
                     if st.dist2 < best2 || (found.is_none() && st.dist2 <= best2) {
                         best2 = st.dist2;
                         found = Some((k, st));

@@ -382,6 +382,18 @@ impl Scene {
         Ok(Arc::unwrap_or_clone(old).obstacle)
     }
 
+    /// [`Scene::replace`] without handing back the old obstacle, which other versions of the
+    /// scene may still share (handing it back would copy it).
+    pub(crate) fn set(&mut self, index: usize, obstacle: Obstacle) -> Result<(), SceneError> {
+        let len = self.entries.len();
+        if index >= len {
+            return Err(SceneError::NoSuchObstacle { index, len });
+        }
+        self.entries[index] = Arc::new(prepare(obstacle)?);
+        self.version += 1;
+        Ok(())
+    }
+
     /// Removes obstacle `index` and returns it; later obstacles move down one index.
     ///
     /// # Errors

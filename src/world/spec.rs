@@ -208,7 +208,7 @@ impl WorldEdit {
                 .map(|(i, _)| i);
             let (first, more) = (named.next(), named.count());
             let source = match (first, more) {
-                (Some(i), 0) => scene.replace(i, o).map(|_| ()).err(),
+                (Some(i), 0) => scene.set(i, o).err(),
                 (None, _) => scene.add(o).map(|_| ()).err(),
                 (Some(_), more) => {
                     return Err(EditError::AmbiguousName {
