@@ -183,7 +183,7 @@ class ClientTest(unittest.TestCase):
                 check_safe(self.arm, w.q, p, self)
 
     def test_the_examples_run(self):
-        for name in ("ik.py", "stream_circle.py", "planned_path.py"):
+        for name in ("ik.py", "stream_circle.py", "planned_path.py", "tutorial.py"):
             r = subprocess.run([sys.executable, str(EXAMPLES / name), ADDR], capture_output=True, text=True, timeout=120)
             self.assertEqual(r.returncode, 0, f"{name}:\n{r.stdout}\n{r.stderr}")
 
