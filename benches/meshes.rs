@@ -134,11 +134,7 @@ fn step_bench(
             let sol = r
                 .step(
                     world,
-                    &Command {
-                        base_from_flange: path[k].1,
-                        dt,
-                        preferred_alpha: None,
-                    },
+                    &Command::new(path[k].1, dt),
                 )
                 .expect("a valid command");
             total += 1;
