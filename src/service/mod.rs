@@ -442,6 +442,8 @@ pub(crate) fn geometry_bytes(shape: &crate::world::ObstacleShape) -> usize {
                 .len()
                 .saturating_mul(48)
                 .saturating_add(indices.len().saturating_mul(140)),
+            // The points as given, sorted in world frame, and their share of the tree.
+            S::PointCloud { points, .. } => points.len().saturating_mul(80),
             _ => 0,
         }
 }

@@ -591,7 +591,8 @@ pub(crate) fn apply_update(
         });
     }
     let mut added = 0usize;
-    for o in &edit.add_obstacles {
+    // Replacements are new geometry too (what they replace is still counted: conservative).
+    for o in edit.add_obstacles.iter().chain(&edit.replace_obstacles) {
         use crate::world::ObstacleShape as S;
         match &o.shape {
             S::ConvexHull { points } => {
