@@ -354,6 +354,25 @@ async fn over_cost_requests_are_refused_before_any_work() {
         })
         .await
         .unwrap();
+    // A replacement by name is held to the same limits as an added obstacle.
+    let e = worlds
+        .update_world(pb::UpdateWorldRequest {
+            world: "w".into(),
+            replace_obstacles: vec![hull(101)],
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
+    assert!(e.message().contains("convex hull"), "{}", e.message());
+    worlds
+        .update_world(pb::UpdateWorldRequest {
+            world: "w".into(),
+            replace_obstacles: vec![hull(90)],
+            ..Default::default()
+        })
+        .await
+        .unwrap();
     srv.stop().await;
 }
 
