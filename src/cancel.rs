@@ -76,6 +76,11 @@ impl Cancel {
         self.deadline.is_some_and(|d| Instant::now() >= d)
     }
 
+    /// The deadline, if one is set.
+    pub fn deadline(&self) -> Option<Instant> {
+        self.deadline
+    }
+
     /// Whether this token can ever be cancelled.
     pub fn can_cancel(&self) -> bool {
         self.flag.is_some() || self.parent.is_some() || self.deadline.is_some()

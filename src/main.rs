@@ -192,6 +192,10 @@ struct BenchArgs {
     /// With --background: points of the PutWorld convex hull (0: no PutWorld).
     #[arg(long, default_value_t = 100_000, requires = "background")]
     background_hull_points: usize,
+    /// With --background: a deadline for each PlanPath, milliseconds (the server logs how soon
+    /// after it the work stopped).
+    #[arg(long, requires = "background")]
+    background_deadline_ms: Option<u64>,
 }
 
 #[derive(clap::Args)]
@@ -510,6 +514,9 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
             plan_paths: a.background_paths,
             waypoints: a.background_waypoints,
             hull_points: a.background_hull_points,
+            deadline: a
+                .background_deadline_ms
+                .map(std::time::Duration::from_millis),
         }),
     };
     let rt = runtime(a.workers)?;

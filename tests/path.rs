@@ -616,3 +616,50 @@ fn cli_path_keeps_the_elbow_continuous_across_the_singular_set() {
     std::fs::remove_dir_all(&dir).ok();
     assert_no_failures(&failures);
 }
+
+/// A path longer than one QP window (2048 waypoints) is smoothed window by window: every
+/// waypoint still comes back `Ok`, and every step, across the windows' shared waypoints too,
+/// passes the tests' own rate and joint-speed check.
+#[test]
+fn long_paths_are_smoothed_in_windows_without_breaking_a_step() {
+    let cat = Catalogue::builtin();
+    let m = cat.get("iiwa14").unwrap();
+    let q0 = m.joint_map().to_dh(&JointVector::from_column_slice(&[
+        0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3,
+    ]));
+    let p0 = forward_kinematics(m, &q0);
+    let n = 5000;
+    let dt = 0.01;
+    let commands: Vec<(Pose, Real)> = (0..n)
+        .map(|i| {
+            let phase = 2.0 * PI * i as Real / 1500.0;
+            let mut p = p0;
+            p.translation.vector += Vec3::new(0.0, 0.05 * phase.sin(), 0.05 * (1.0 - phase.cos()));
+            (p, dt)
+        })
+        .collect();
+    let settings = ResolverSettings::default();
+    let path = PathSettings {
+        samples: 90,
+        ..PathSettings::default()
+    };
+    let plan = plan_path(m, &World::new(), &commands, &settings, &path, Some(&q0)).unwrap();
+    assert!(plan.qp_status.len() >= 3, "{:?}", plan.qp_status.len());
+    let mut failures = Vec::new();
+    for (i, w) in plan.waypoints.iter().enumerate() {
+        assert_eq!(w.outcome, Outcome::Ok, "waypoint {i}");
+        if i > 0 {
+            let (a, b) = (plan.waypoints[i - 1].q.unwrap(), w.q.unwrap());
+            failures.extend(step_failures(
+                m,
+                &a,
+                &b,
+                dt,
+                settings.alpha_rate,
+                None,
+                &format!("step {i}"),
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}

@@ -602,6 +602,7 @@ async fn the_background_scenario_runs_heavy_calls_beside_the_streams() {
             plan_paths: 1,
             waypoints: 300,
             hull_points: 200,
+            deadline: None,
         }),
     };
     let r = run_bench(&settings).await.unwrap();

@@ -24,6 +24,8 @@ pub struct BackgroundLoad {
     pub waypoints: usize,
     /// Points of the PutWorld hull (0: no PutWorld caller).
     pub hull_points: usize,
+    /// A deadline for each PlanPath (`grpc-timeout`), to see the server stop the work.
+    pub deadline: Option<Duration>,
 }
 
 impl Default for BackgroundLoad {
@@ -33,6 +35,7 @@ impl Default for BackgroundLoad {
             plan_paths: 2,
             waypoints: 100_000,
             hull_points: 100_000,
+            deadline: None,
         }
     }
 }
@@ -70,6 +73,7 @@ pub(super) async fn start(
     for _ in 0..load.plan_paths {
         let req = plan_request(&s.robot, p0, load.waypoints);
         let (ch, token, stop) = (ch.clone(), s.token.clone(), stop.clone());
+        let deadline = load.deadline;
         tasks.push(tokio::spawn(repeat("PlanPath", stop, move || {
             let (mut c, req, token) = (
                 pb::redundancy_client::RedundancyClient::new(ch.clone())
@@ -78,7 +82,13 @@ pub(super) async fn start(
                 req.clone(),
                 token.clone(),
             );
-            async move { c.plan_path(authed(req, &token)).await.map(|_| ()) }
+            async move {
+                let mut req = authed(req, &token);
+                if let Some(d) = deadline {
+                    req.set_timeout(d);
+                }
+                c.plan_path(req).await.map(|_| ())
+            }
         })));
     }
     if load.hull_points > 0 {

@@ -126,6 +126,29 @@ const RATE_MARGIN: Real = 1e-7;
 /// before the corridor itself (checked sample by sample) is taken for the whole segment.
 const PIN_ROUNDS: usize = 3;
 
+/// One bit per (waypoint, sample): whether the sample is feasible.
+struct Bits(Vec<u64>);
+
+impl Bits {
+    fn new(n: usize) -> Self {
+        Bits(vec![0; n.div_ceil(64)])
+    }
+    #[inline]
+    fn set(&mut self, i: usize) {
+        self.0[i / 64] |= 1 << (i % 64);
+    }
+    #[inline]
+    fn get(&self, i: usize) -> bool {
+        self.0[i / 64] & (1 << (i % 64)) != 0
+    }
+    fn any_in(&self, r: std::ops::Range<usize>) -> bool {
+        r.into_iter().any(|i| self.get(i))
+    }
+}
+
+/// The most waypoints one path QP smooths at once (see the windows in [`plan_path_with`]).
+const QP_WINDOW: usize = 2048;
+
 /// Rounding allowance on the elbow-displacement check (metres).
 const DISPLACEMENT_TOL: Real = 1e-9;
 
@@ -182,9 +205,10 @@ pub fn plan_path(
 /// every few hundred microseconds of work, also inside the path QP's iterations) and reports
 /// its progress to `progress`.
 ///
-/// Memory is linear in the waypoints: per waypoint and sample it keeps a feasibility flag and
-/// a 16-bit back-pointer of the dynamic programme (3 bytes), plus a few hundred bytes per
-/// waypoint (its IK target and safe set); the programme's costs are kept for two waypoints only.
+/// Memory is linear in the waypoints: per waypoint and sample it keeps a feasibility bit and
+/// a 16-bit back-pointer of the dynamic programme (2.1 bytes), plus about a kilobyte per
+/// waypoint (its IK target, safe set and continuity map); the programme's costs are kept for two
+/// waypoints only, and the path QP smooths windows of at most 2048 waypoints.
 ///
 /// # Errors
 /// [`PlanError::Invalid`] as [`plan_path`]; [`PlanError::Cancelled`] when stopped.
@@ -350,7 +374,7 @@ pub fn plan_path_with(
     let rate_of = |i: usize| settings.alpha_rate * commands[i].1;
 
     // 4. Feasible samples.
-    let mut feasible = vec![false; n * k];
+    let mut feasible = Bits::new(n * k);
     for i in 0..n {
         check(i)?;
         if i.is_multiple_of(CANCEL_EVERY) {
@@ -369,7 +393,7 @@ pub fn plan_path_with(
                 && min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
                     .is_none_or(|c| c.value >= d_min)
             {
-                feasible[i * k + j] = true;
+                feasible.set(i * k + j);
             }
         }
     }
@@ -394,7 +418,7 @@ pub fn plan_path_with(
         }
         std::mem::swap(&mut prev_cost, &mut cur_cost);
         cur_cost.fill(Real::INFINITY);
-        if !feasible[i * k..(i + 1) * k].iter().any(|f| *f) {
+        if !feasible.any_in(i * k..(i + 1) * k) {
             continue;
         }
         let linked = i > 0 && prev_cost.iter().any(|c| c.is_finite());
@@ -433,7 +457,7 @@ pub fn plan_path_with(
                     } else {
                         jr
                     } as usize;
-                    if !feasible[i * k + j] {
+                    if !feasible.get(i * k + j) {
                         continue;
                     }
                     // Unwrapped, the step is step·jr − u (|·| ≤ π when not `every`).
@@ -458,9 +482,9 @@ pub fn plan_path_with(
         if !any {
             // No continuation within the rate limit (or nothing to continue): restart the
             // corridor here.
-            for j in 0..k {
-                if feasible[i * k + j] {
-                    cur_cost[j] = 0.0;
+            for (j, c) in cur_cost.iter_mut().enumerate() {
+                if feasible.get(i * k + j) {
+                    *c = 0.0;
                 }
             }
         }
@@ -516,6 +540,8 @@ pub fn plan_path_with(
     };
     drop(pred);
     let mut s = 0;
+    // Whether window [s, …) continues a segment cut at s (its first offset is then pinned).
+    let mut pin_first = false;
     while s < n {
         check(s)?;
         progress(PlanStage::Smooth, s, n);
@@ -527,7 +553,15 @@ pub fn plan_path_with(
         while e < n && dp_index[e] != NONE && !segment_start[e] {
             e += 1;
         }
-        // Segment [s, e): offsets x from the corridor, their bounds, the linearised steps.
+        // A long segment is smoothed in windows of QP_WINDOW waypoints that share their end
+        // waypoint, pinned to the corridor (feasible for both sides): the solver's memory and
+        // the CPU time of one interior-point iteration (how soon a cancellation is seen) stay
+        // bounded, at the price of passing through the corridor once per window.
+        let pin_last = e - s > QP_WINDOW;
+        if pin_last {
+            e = s + QP_WINDOW;
+        }
+        // Window [s, e): offsets x from the corridor, their bounds, the linearised steps.
         let m = e - s;
         let mut lo = Vec::with_capacity(m);
         let mut hi = Vec::with_capacity(m);
@@ -546,7 +580,7 @@ pub fn plan_path_with(
                         return PI;
                     }
                     let next = (j0 as isize + dir * (w as isize + 1)).rem_euclid(k as isize);
-                    if !feasible[i * k + next as usize] {
+                    if !feasible.get(i * k + next as usize) {
                         let out = grid(i, next as usize);
                         return if set.contains(out) {
                             step * w as Real
@@ -573,6 +607,12 @@ pub fn plan_path_with(
                 gain.push(t.slope(dp_alpha[i - 1]));
                 shift.push(angle_diff(dp_alpha[i], t.angle_or_same(dp_alpha[i - 1])));
             }
+        }
+        if pin_first {
+            (lo[0], hi[0]) = (0.0, 0.0);
+        }
+        if pin_last {
+            (lo[m - 1], hi[m - 1]) = (0.0, 0.0);
         }
         let reference = vec![0.0; m];
         let mut offsets = vec![0.0; m];
@@ -656,7 +696,7 @@ pub fn plan_path_with(
                 min_clearance: c,
             };
         }
-        s = e;
+        (s, pin_first) = if pin_last { (e - 1, true) } else { (e, false) };
     }
 
     // 7. Every safe waypoint against the previous one: a corridor restart, the α rate on the

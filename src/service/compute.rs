@@ -117,6 +117,17 @@ impl ComputePool {
                     ))
                 });
             let us = began.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;
+            if let Some(d) = token.deadline().filter(|_| token.is_cancelled()) {
+                // How promptly the cooperative checks stopped the work (negative: it stopped
+                // for another reason before its deadline).
+                let now = Instant::now();
+                let overrun_ms = if now >= d {
+                    (now - d).as_secs_f64() * 1e3
+                } else {
+                    -(d - now).as_secs_f64() * 1e3
+                };
+                tracing::info!(ran_ms = us / 1000, overrun_ms, "computation stopped");
+            }
             let old = inner.mean_us.load(Ordering::Relaxed);
             inner
                 .mean_us
