@@ -655,7 +655,6 @@ impl pb::worlds_server::Worlds for Handlers {
             .0
             .compute(&metadata, move |_| put_world(&state, &who, r, scope))
             .await?;
-        super::release_memory();
         Ok(Response::new(info))
     }
 
@@ -680,7 +679,6 @@ impl pb::worlds_server::Worlds for Handlers {
                 Ok(world_info(&r.world, &w, &entry.scope()))
             })
             .await?;
-        super::release_memory();
         Ok(Response::new(info))
     }
 
@@ -697,7 +695,8 @@ impl pb::worlds_server::Worlds for Handlers {
         audit_world(&who, "delete", name, version);
         // Sessions may still hold the last snapshot; otherwise its memory goes back to the
         // system now rather than staying in the allocator's free lists.
-        super::release_memory();
+        // Trimming walks the allocator's heaps: not on a thread that carries streams.
+        tokio::task::spawn_blocking(super::release_memory);
         Ok(Response::new(pb::DeleteWorldResponse {}))
     }
 
