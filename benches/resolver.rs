@@ -125,6 +125,7 @@ fn resolver(c: &mut Criterion) {
                             base_from_flange: path[k],
                             dt,
                             preferred_alpha: None,
+                            measured: None,
                         },
                     )
                     .unwrap();

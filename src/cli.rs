@@ -92,6 +92,12 @@ fn parse_pose_row(text: &str, default_dt: Real) -> Result<(crate::math::Pose, Re
 /// The resolve/path output header.
 pub const RESOLVE_HEADER: &str = "row,outcome,branch,alpha,q1,q2,q3,q4,q5,q6,q7,min_clearance";
 
+/// The header of `resolve`'s output: [`RESOLVE_HEADER`] and, per row, how far the configuration
+/// is from the row's pose (metres, radians; empty without a configuration) and the constraint
+/// that kept it from the pose (empty when `ok`).
+pub const TRACK_HEADER: &str = "row,outcome,branch,alpha,q1,q2,q3,q4,q5,q6,q7,min_clearance,\
+position_error,orientation_error,binding";
+
 /// One output row of `resolve` / `path`.
 struct Resolved<'a> {
     outcome: crate::redundancy::Outcome,
@@ -99,6 +105,8 @@ struct Resolved<'a> {
     alpha: Option<Real>,
     q: Option<&'a JointVector>,
     min_clearance: Option<Real>,
+    /// `resolve` only: position and orientation error, binding constraint.
+    tracking: Option<(Real, Real, Option<crate::redundancy::Binding>)>,
 }
 
 /// A number as the CSV prints it: the shortest text that reads back as the same `f64`, in
@@ -126,6 +134,7 @@ fn push_resolved(buf: &mut String, model: &ArmModel, row: usize, r: Resolved<'_>
         alpha,
         q,
         min_clearance,
+        tracking,
     } = r;
     let _ = write!(buf, "{row},{}", outcome.name());
     match branch {
@@ -146,15 +155,33 @@ fn push_resolved(buf: &mut String, model: &ArmModel, row: usize, r: Resolved<'_>
     }
     match min_clearance {
         Some(c) => {
-            let _ = writeln!(buf, ",{}", Num(c));
+            let _ = write!(buf, ",{}", Num(c));
         }
-        None => buf.push_str(",\n"),
+        None => buf.push(','),
     }
+    if let Some((p, o, binding)) = tracking {
+        for e in [p, o] {
+            if e.is_nan() {
+                buf.push(',');
+            } else {
+                let _ = write!(buf, ",{}", Num(e));
+            }
+        }
+        match binding {
+            Some(b) => {
+                let _ = write!(buf, ",{b}");
+            }
+            None => buf.push(','),
+        }
+    }
+    buf.push('\n');
 }
 
 /// `elbowroom resolve`: pose rows in, one resolved row out per pose (online, with state).
 ///
-/// Non-`ok` rows carry the last safe configuration (empty before the first).
+/// `tracking` rows carry a configuration part of the way to the row's pose (exact there, safe,
+/// within every limit), with the errors left and the binding constraint; other non-`ok` rows
+/// carry the last safe configuration (empty before the first).
 ///
 /// # Errors
 /// [`CliError::Input`] for a malformed line (nothing is written for it), or i/o errors.
@@ -171,7 +198,7 @@ pub fn run_resolve(
         line: 0,
         reason: e.to_string(),
     })?;
-    writeln!(out, "{RESOLVE_HEADER}")?;
+    writeln!(out, "{TRACK_HEADER}")?;
     let mut buf = String::with_capacity(512);
     for_each_row(input, |row, line, text| {
         let (pose, dt) =
@@ -183,6 +210,7 @@ pub fn run_resolve(
                     base_from_flange: pose,
                     dt,
                     preferred_alpha: None,
+                    measured: None,
                 },
             )
             .map_err(|e| CliError::Input {
@@ -200,6 +228,7 @@ pub fn run_resolve(
                 alpha: sol.alpha,
                 q: sol.q.as_ref(),
                 min_clearance: sol.diagnostics.min_clearance.map(|c| c.value),
+                tracking: Some((sol.position_error, sol.orientation_error, sol.binding)),
             },
         );
         out.write_all(buf.as_bytes())?;
@@ -261,6 +290,7 @@ pub fn run_path(
                 alpha: w.alpha,
                 q: w.q.as_ref(),
                 min_clearance: w.min_clearance.map(|c| c.value),
+                tracking: None,
             },
         );
         out.write_all(buf.as_bytes())?;

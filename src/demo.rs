@@ -115,6 +115,7 @@ pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, St
                     base_from_flange: pose,
                     dt,
                     preferred_alpha: None,
+                    measured: None,
                 },
             )
             .map_err(|e| e.to_string())?;

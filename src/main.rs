@@ -55,7 +55,7 @@ enum Command {
         branch: Option<u8>,
     },
     /// Online resolution, row by row with state: CSV rows T11..T44[,dt] → row,outcome,branch,
-    /// alpha,q1..q7,min_clearance.
+    /// alpha,q1..q7,min_clearance,position_error,orientation_error,binding.
     Resolve {
         #[command(flatten)]
         robot: RobotArgs,

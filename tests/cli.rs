@@ -215,7 +215,12 @@ fn resolve_and_path_track_the_poses_and_report_outcomes() {
         );
         assert!(ok, "{cmd}: {err}");
         let lines: Vec<&str> = out.lines().collect();
-        assert_eq!(lines[0], elbowroom::cli::RESOLVE_HEADER);
+        let header = if cmd == "resolve" {
+            elbowroom::cli::TRACK_HEADER
+        } else {
+            elbowroom::cli::RESOLVE_HEADER
+        };
+        assert_eq!(lines[0], header);
         assert_eq!(lines.len(), 21, "{out}");
         // Every row is ok, safe by the tests' own geometry (the floor plane and the post, the
         // clearance column recomputed), and its joints reproduce the commanded pose through fk.
@@ -240,7 +245,7 @@ fn resolve_and_path_track_the_poses_and_report_outcomes() {
             .enumerate()
             .map(|(k, l)| {
                 let f: Vec<&str> = l.split(',').collect();
-                assert_eq!(f.len(), 12);
+                assert_eq!(f.len(), if cmd == "resolve" { 15 } else { 12 });
                 assert_eq!(f[1], "ok", "{cmd}: {l}");
                 let q: [f64; 7] = std::array::from_fn(|j| f[4 + j].parse().unwrap());
                 let pose = arm.flange_in_base(&arm.dh_angles(&qs[k]));
@@ -274,17 +279,21 @@ fn resolve_and_path_track_the_poses_and_report_outcomes() {
             }
         }
     }
-    // An unreachable row is reported and the stream goes on; a bad world file is an error.
+    // An unreachable row (3 m out) is tracked toward, naming what stops the arm, and the stream
+    // goes on; a bad world file is an error.
     let far = "1,0,0,3,0,1,0,0,0,0,1,0,0,0,0,1\n";
     let (ok, out, _) = run(
         &["resolve", "--robot", "iiwa14"],
         &format!("{}{far}", rows.lines().next().unwrap().to_owned() + "\n"),
     );
     assert!(ok);
-    assert!(
-        out.lines().nth(2).unwrap().starts_with("1,unreachable,"),
-        "{out}"
-    );
+    let row = out.lines().nth(2).unwrap();
+    assert!(row.starts_with("1,tracking,"), "{out}");
+    let f: Vec<&str> = row.split(',').collect();
+    assert_eq!(f.len(), 15, "{row}");
+    let err: f64 = f[12].parse().unwrap();
+    assert!(err > 2.0 && err < 3.0, "{row}");
+    assert!(!f[14].is_empty(), "{row}");
     std::fs::write(
         &world,
         "[[plane]]\nnormal = [0.0, 0.0, 0.0]\noffset = 1.0\n",

@@ -703,6 +703,10 @@ struct Tally {
 impl Tally {
     /// Checks one reply (`q` in the robot's convention) following `prev`, the configuration
     /// commanded before it.
+    /// A `tracking` reply is checked like an `OK` one at the pose it reports having reached
+    /// (`reached`, base frame; `None` for the CLI, which prints none: there the test's own FK of
+    /// q stands for it).
+    #[allow(clippy::too_many_arguments)]
     fn reply(
         &mut self,
         scene: &Scene,
@@ -711,9 +715,22 @@ impl Tally {
         q: &[Real],
         prev: Option<&[Real; 7]>,
         reported_clearance: Option<Real>,
+        reached: Option<Matrix4<Real>>,
     ) -> Option<[Real; 7]> {
         *self.outcomes.entry(outcome.to_owned()).or_default() += 1;
         let at = format!("{} step {step} ({outcome})", scene.robot);
+        if outcome == "tracking" {
+            let Ok(qa) = <[Real; 7]>::try_from(q) else {
+                self.failures
+                    .push(format!("{at}: tracking without 7 joints"));
+                return prev.copied();
+            };
+            let pose =
+                reached.unwrap_or_else(|| scene.arm.flange_in_base(&scene.arm.dh_angles(&qa)));
+            return self
+                .check_at(scene, &pose, &at, q, prev, reported_clearance)
+                .or(prev.copied());
+        }
         if outcome != "ok" {
             let carried = (q.len() == 7).then(|| std::array::from_fn(|j| q[j]));
             if carried.as_ref() != prev {
@@ -756,6 +773,20 @@ impl Tally {
         prev: Option<&[Real; 7]>,
         reported_clearance: Option<Real>,
     ) -> Option<[Real; 7]> {
+        let pose = scene.poses[step];
+        self.check_at(scene, &pose, at, q, prev, reported_clearance)
+    }
+
+    /// [`Tally::check_ok`] at the flange pose `pose` (base frame).
+    fn check_at(
+        &mut self,
+        scene: &Scene,
+        pose: &Matrix4<Real>,
+        at: &str,
+        q: &[Real],
+        prev: Option<&[Real; 7]>,
+        reported_clearance: Option<Real>,
+    ) -> Option<[Real; 7]> {
         let Ok(q) = <[Real; 7]>::try_from(q) else {
             self.failures.push(format!("{at}: OK without 7 joints"));
             return None;
@@ -765,7 +796,7 @@ impl Tally {
             &scene.raw.planes,
             &scene.raw.obstacles,
             SAFETY,
-            &scene.poses[step],
+            pose,
             &q,
             CHECK_TOL,
         ) {
@@ -840,6 +871,14 @@ impl Tally {
     }
 }
 
+/// A pose message as a homogeneous matrix, read here (translation, unit quaternion x, y, z, w).
+fn matrix_of(p: &pb::Pose) -> Matrix4<Real> {
+    let t = p.translation.unwrap_or_default();
+    let r = p.rotation.unwrap_or_default();
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w, r.x, r.y, r.z));
+    Pose::from_parts(Translation3::new(t.x, t.y, t.z), q).to_homogeneous()
+}
+
 fn outcome_name(o: i32) -> String {
     pb::Outcome::try_from(o)
         .map(|o| {
@@ -878,6 +917,7 @@ fn no_ok_from_the_library_is_unsafe() {
                         base_from_flange: matrix_pose(t),
                         dt: DT,
                         preferred_alpha: None,
+                        measured: None,
                     },
                 )
                 .unwrap();
@@ -886,7 +926,15 @@ fn no_ok_from_the_library_is_unsafe() {
                 .map(|q| model.joint_map().from_dh(&q).iter().copied().collect())
                 .unwrap_or_default();
             let clearance = sol.diagnostics.min_clearance.map(|m| m.value);
-            prev = tally.reply(&scene, k, sol.outcome.name(), &q, prev.as_ref(), clearance);
+            prev = tally.reply(
+                &scene,
+                k,
+                sol.outcome.name(),
+                &q,
+                prev.as_ref(),
+                clearance,
+                sol.reached.map(|p| p.to_homogeneous()),
+            );
         }
     }
     tally.assert_sound("library");
@@ -928,6 +976,7 @@ async fn no_ok_over_grpc_is_unsafe() {
                 .as_ref()
                 .and_then(|d| d.min_clearance.as_ref())
                 .map(|m| m.value);
+            let reached = sol.reached.as_ref().map(matrix_of);
             prev = tally.reply(
                 &scene,
                 k,
@@ -935,6 +984,7 @@ async fn no_ok_over_grpc_is_unsafe() {
                 &sol.q,
                 prev.as_ref(),
                 clearance,
+                reached,
             );
         }
     }
@@ -1082,7 +1132,7 @@ fn no_ok_from_the_cli_is_unsafe() {
                 prev = <[Real; 7]>::try_from(q.as_slice()).ok();
                 continue;
             }
-            prev = tally.reply(&scene, k - 1, &outcome, &q, prev.as_ref(), clearance);
+            prev = tally.reply(&scene, k - 1, &outcome, &q, prev.as_ref(), clearance, None);
         }
     }
     tally.assert_sound("CLI resolve");

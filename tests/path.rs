@@ -186,6 +186,7 @@ fn planned_paths_are_feasible_rate_limited_and_smoother_than_online() {
                         base_from_flange: *pose,
                         dt: DT,
                         preferred_alpha: None,
+                        measured: None,
                     },
                 )
                 .unwrap();

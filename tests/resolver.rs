@@ -23,6 +23,7 @@ fn command(pose: Pose, dt: Real) -> Command {
         base_from_flange: pose,
         dt,
         preferred_alpha: None,
+        measured: None,
     }
 }
 
@@ -37,7 +38,7 @@ fn point_on_arm(model: &ArmModel, q: &JointVector, rng: &mut Rng) -> Vec3 {
 /// A random world around configuration `q0`: 0–3 planes with the base at least 5 cm on their
 /// safe side, and 0–6 obstacles (ball, cuboid, capsule, half-space with the base on its free
 /// side) placed within 0.4 m of the arm.
-fn random_world(model: &ArmModel, q0: &JointVector, rng: &mut Rng) -> World {
+pub(crate) fn random_world(model: &ArmModel, q0: &JointVector, rng: &mut Rng) -> World {
     let base = model.world_from_base().translation.vector;
     let pts = world_points(model, q0);
     let mut planes = Vec::new();
@@ -90,6 +91,21 @@ fn random_world(model: &ArmModel, q0: &JointVector, rng: &mut Rng) -> World {
         }
     }
     World::from_parts(planes, obstacles).expect("valid random obstacles")
+}
+
+/// Whether the answer commands a new configuration.
+fn moves(sol: &Solution) -> bool {
+    matches!(sol.outcome, Outcome::Ok | Outcome::Tracking)
+}
+
+/// The pose a moving answer must reach exactly: the target when `Ok`, else the pose it reports
+/// having reached (checked against the target separately).
+fn reached(sol: &Solution, target: &Pose) -> Pose {
+    if sol.outcome == Outcome::Ok {
+        *target
+    } else {
+        sol.reached.expect("a tracking answer reports its pose")
+    }
 }
 
 /// Everything an `Ok` solution must satisfy, with the resolver's own diagnostics cross-checked.
@@ -210,8 +226,9 @@ fn nothing_labelled_ok_is_unsafe() {
             if sol.diagnostics.world_version != world.version() {
                 failures.push(format!("case {case}: world_version"));
             }
-            if sol.outcome == Outcome::Ok {
-                if let Err(e) = check_ok(model, &world, &settings, &pose, &sol) {
+            if moves(&sol) {
+                let at = reached(&sol, &pose);
+                if let Err(e) = check_ok(model, &world, &settings, &at, &sol) {
                     failures.push(format!("case {case} step {k} ({}): {e}", model.name()));
                 }
                 if let Some(prev) = last_safe
@@ -292,8 +309,8 @@ fn run_session(
         let sol = resolver.step(&world, &command(*pose, DT)).unwrap();
         *counts.entry(sol.outcome.name()).or_default() += 1;
         match sol.outcome {
-            Outcome::Ok => {
-                check_ok(model, &world, settings, pose, &sol)
+            Outcome::Ok | Outcome::Tracking => {
+                check_ok(model, &world, settings, &reached(&sol, pose), &sol)
                     .map_err(|e| format!("step {k}: {e}"))?;
                 check_rates(model, settings, &prev_q, DT, &sol)
                     .map_err(|e| format!("step {k}: {e}"))?;
@@ -320,6 +337,7 @@ fn run_session(
     if let Some(bad) = counts.keys().find(|k| {
         ![
             "ok",
+            "tracking",
             "velocity_limited",
             "rate_limited",
             "no_safe_elbow",
@@ -749,10 +767,28 @@ fn unreachable_pose_holds_the_last_safe_q() {
         let ok = r.step(&world, &command(pose, DT)).unwrap();
         assert_eq!(ok.outcome, Outcome::Ok, "{}", model.name());
         let far = Pose::translation(5.0, 0.0, 0.0) * pose;
-        let sol = r.step(&world, &command(far, DT)).unwrap();
+        // Exact or hold (no tracking): the last safe q is held.
+        let mut held = Resolver::new(
+            &model,
+            ResolverSettings {
+                tracking_iterations: 0,
+                ..ResolverSettings::default()
+            },
+        )
+        .unwrap();
+        held.set_state(r.state().copied());
+        let sol = held.step(&world, &command(far, DT)).unwrap();
         assert_eq!(sol.outcome, Outcome::Unreachable, "{}", model.name());
         assert_eq!(sol.q, ok.q);
         assert_eq!(sol.alpha, ok.alpha);
+        // Tracking (the default): the arm moves toward it, or holds naming why.
+        let sol = r.step(&world, &command(far, DT)).unwrap();
+        match sol.outcome {
+            Outcome::Tracking => assert!(sol.position_error < 5.0, "{}", model.name()),
+            Outcome::Unreachable => assert_eq!(sol.q, ok.q),
+            other => panic!("{}: {}", model.name(), other.name()),
+        }
+        assert!(sol.binding.is_some());
         // A fresh resolver has no safe q to carry.
         let mut fresh = Resolver::new(&model, ResolverSettings::default()).unwrap();
         let sol = fresh.step(&world, &command(far, DT)).unwrap();

@@ -270,6 +270,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
             base_from_flange: f.base_from_flange,
             dt: 0.01,
             preferred_alpha: None,
+            measured: Vec::new(),
             state: None,
             world: String::new(),
             options: None,
@@ -287,6 +288,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
             base_from_flange: Some(next_pose),
             dt: 0.01,
             preferred_alpha: None,
+            measured: Vec::new(),
             state: Some(state.clone()),
             world: String::new(),
             options: None,
@@ -334,6 +336,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
             base_from_flange: f.base_from_flange,
             dt: 0.01,
             preferred_alpha: None,
+            measured: Vec::new(),
             state: Some(bad),
             world: String::new(),
             options: None,
@@ -348,6 +351,7 @@ async fn safe_arcs_resolve_chain_and_batch() {
             base_from_flange: f.base_from_flange,
             dt: 0.0,
             preferred_alpha: None,
+            measured: Vec::new(),
             state: None,
             world: "missing".into(),
             options: None,
@@ -630,6 +634,7 @@ async fn teleop_survives_bad_commands_in_order_with_twists() {
         })),
         dt: 0.01,
         preferred_alpha: None,
+        measured: Vec::new(),
     }))
     .await;
     s.send(pb::teleop_request::Msg::Command(pb::TeleopCommand {
@@ -637,6 +642,7 @@ async fn teleop_survives_bad_commands_in_order_with_twists() {
         target: None,
         dt: 0.01,
         preferred_alpha: None,
+        measured: Vec::new(),
     }))
     .await;
     s.send(pose_cmd(6, shifted(&p0, 0.002), 0.01)).await;

@@ -16,6 +16,9 @@
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
 //! - `store`: the durable world store across restarts and `kill -9`, through the binary.
 //! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0`.
+//! - `tracking`: the resolver's contract when the target runs ahead of the limits: every move
+//!   exact, safe and within every limit, tracking only toward the target, holds released, and
+//!   each refusal classified exactly.
 
 mod util;
 
@@ -33,3 +36,4 @@ mod robust;
 mod service;
 mod singularities;
 mod store;
+mod tracking;

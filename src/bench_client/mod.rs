@@ -288,6 +288,7 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
                         target: Some(pb::teleop_command::Target::BaseFromFlange(p)),
                         dt,
                         preferred_alpha: None,
+                        measured: Vec::new(),
                     })),
                 };
                 sent_at
@@ -369,6 +370,7 @@ pub async fn run_unary_bench(s: &BenchSettings) -> Result<BenchReport, String> {
                     state: state.clone(),
                     world: String::new(),
                     options: None,
+                    measured: Vec::new(),
                 };
                 r.sent += 1;
                 let started = Instant::now();

@@ -42,7 +42,7 @@
 use smallvec::SmallVec;
 
 use crate::kinematics::{Branch, IkTarget, SINGULAR_TOL};
-use crate::math::{Mat3, PI, Real, rot_z, wrap_angle};
+use crate::math::{JointVector, Mat3, PI, Real, rot_z, wrap_angle};
 use crate::redundancy::ArcSet;
 use crate::robot::ArmModel;
 
@@ -240,20 +240,137 @@ pub fn joint_limit_detail(
     branch: Branch,
     settings: &JointLimitSettings,
 ) -> Result<JointLimitArcs, JointLimitError> {
+    let bounds = JointBounds::position(model);
+    let b = joint_bound_arcs(model, target, branch, &bounds, &ArcSet::full(), settings)?;
+    Ok(JointLimitArcs {
+        allowed: b.allowed,
+        singular_bands: b.singular_bands,
+    })
+}
+
+/// Per-joint bounds in the user's convention (radians): joint `j` is allowed on the arc running
+/// counter-clockwise from `lower[j]` to `upper[j]` (its values may lie outside (−π, π]; only the
+/// arc matters). A width `upper − lower ≥ 2π` leaves the joint unbounded; `upper < lower`
+/// allows nothing. The model's position limits are one such set, and so is the set of values a
+/// joint can reach from `q` within one period at its speed limit (see [`JointBounds::step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointBounds {
+    /// Start of each joint's allowed arc, radians (user convention).
+    pub lower: [Real; 7],
+    /// End of each joint's allowed arc, radians (user convention), not wrapped.
+    pub upper: [Real; 7],
+}
+
+impl JointBounds {
+    /// The model's position limits.
+    pub fn position(model: &ArmModel) -> JointBounds {
+        JointBounds {
+            lower: *model.lower(),
+            upper: *model.upper(),
+        }
+    }
+
+    /// The values each joint can take within `dt` seconds of the DH configuration `from`
+    /// without exceeding its speed limit, intersected with its position limits:
+    /// `[max(lo, q − v·dt), min(hi, q + v·dt)]` for a position-limited joint (empty when `q`
+    /// is farther than `v·dt` outside its limits), `[q − v·dt, q + v·dt]` (an arc that may cross
+    /// ±π) for an unlimited one, and the position limits alone for an infinite speed limit.
+    pub fn step(model: &ArmModel, from: &JointVector, dt: Real) -> JointBounds {
+        let q = model.joint_map().from_dh(from);
+        let (lo, hi, v) = (model.lower(), model.upper(), model.velocity_limits());
+        let mut b = JointBounds::position(model);
+        for j in 0..7 {
+            let room = v[j] * dt;
+            // NaN (no limit given as NaN is refused by the model) or half a turn or more:
+            // the speed does not bound the joint within one period.
+            if room.is_nan() || room >= PI {
+                continue;
+            }
+            if hi[j] - lo[j] < 2.0 * PI {
+                b.lower[j] = lo[j].max(q[j] - room);
+                b.upper[j] = hi[j].min(q[j] + room);
+            } else {
+                b.lower[j] = q[j] - room;
+                b.upper[j] = q[j] + room;
+            }
+        }
+        b
+    }
+
+    /// Whether joint `j` is bounded at all.
+    fn limited(&self, j: usize) -> bool {
+        self.upper[j] - self.lower[j] < 2.0 * PI
+    }
+
+    /// Whether the user-convention value `u` (radians, any winding) of joint `j` is allowed.
+    pub fn allows(&self, j: usize, u: Real) -> bool {
+        let (lo, hi) = (self.lower[j], self.upper[j]);
+        if !self.limited(j) {
+            return true;
+        }
+        if hi < lo || u.is_nan() {
+            return false;
+        }
+        // Counter-clockwise distance from the arc's start; the end itself is inclusive, and so
+        // is the start (a distance just below 2π from rounding is the start again).
+        let d = (u - lo).rem_euclid(2.0 * PI);
+        d <= hi - lo || 2.0 * PI - d <= 4.0 * Real::EPSILON * (1.0 + lo.abs())
+    }
+
+    /// Whether every joint of the DH configuration `q_dh` is allowed.
+    pub fn allow_all(&self, model: &ArmModel, q_dh: &JointVector) -> bool {
+        let u = model.joint_map().from_dh(q_dh);
+        (0..7).all(|j| self.allows(j, u[j]))
+    }
+}
+
+/// The result of [`joint_bound_arcs`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointBoundArcs {
+    /// Elbow angles (radians) inside `within` at which every joint of the branch is inside its
+    /// bounds, outside the singular bands.
+    pub allowed: ArcSet,
+    /// The excluded bands around singular arm angles (radians).
+    pub singular_bands: ArcSet,
+    /// When `allowed` is empty: the joint (0-based) whose bounds removed the last allowed
+    /// angle (joints are intersected in the order 4, 1, 2, 3, 5, 6, 7); `None` when `within`
+    /// was already empty or the singular bands removed the rest.
+    pub emptied_by: Option<usize>,
+}
+
+/// The elbow angles (radians) inside `within` at which `branch` of `target` keeps every joint
+/// inside `bounds` (any per-joint arcs, user convention), excluding
+/// [`JointLimitSettings::singular_band`] around the singular arm angles of each bounded pivot
+/// pair. Exact up to rounding: the boundaries are the closed-form roots of the module docs for
+/// the bounds' end points. With the model's position limits this is [`joint_limit_detail`];
+/// with [`JointBounds::step`] it is the exact set of elbow angles reachable within one period
+/// at the joints' speed limits.
+///
+/// # Errors
+/// [`JointLimitError`] for invalid settings.
+pub fn joint_bound_arcs(
+    model: &ArmModel,
+    target: &IkTarget,
+    branch: Branch,
+    bounds: &JointBounds,
+    within: &ArcSet,
+    settings: &JointLimitSettings,
+) -> Result<JointBoundArcs, JointLimitError> {
     settings.validate()?;
     let [_, g4, _] = branch.signs();
     let s = model.alpha_signs();
     let map = model.joint_map();
-    let (lower, upper) = (model.lower(), model.upper());
-    let limited = |j: usize| upper[j] - lower[j] < 2.0 * PI;
+    let (lower, upper) = (&bounds.lower, &bounds.upper);
+    let limited = |j: usize| bounds.limited(j);
 
-    // q4 is constant: inside its limits on the whole circle or nowhere.
+    // q4 is constant: inside its bounds on the whole circle or nowhere.
     let q4 = g4 * target.q4_abs();
     let q4_user = wrap_angle(map.sign[3] * (q4 - map.offset[3]));
-    if limited(3) && !(lower[3] <= q4_user && q4_user <= upper[3]) {
-        return Ok(JointLimitArcs {
+    if within.is_empty() || !bounds.allows(3, q4_user) {
+        return Ok(JointBoundArcs {
             allowed: ArcSet::empty(),
             singular_bands: ArcSet::empty(),
+            emptied_by: (!within.is_empty()).then_some(3),
         });
     }
 
@@ -304,10 +421,7 @@ pub fn joint_limit_detail(
     let gw = if -s[4] * g6 > 0.0 { 1.0 } else { -1.0 };
     // DH angles of the limit end points: q_dh = sign·q_user + offset.
     let ends = |j: usize| [lower[j], upper[j]].map(|l| map.sign[j] * l + map.offset[j]);
-    let inside = |j: usize, q_dh: Real| {
-        let u = wrap_angle(map.sign[j] * (q_dh - map.offset[j]));
-        lower[j] <= u && u <= upper[j]
-    };
+    let inside = |j: usize, q_dh: Real| bounds.allows(j, map.sign[j] * (q_dh - map.offset[j]));
     let profile = |j: usize| match j {
         1 => Profile::Cosine {
             h: hinges[0].1,
@@ -327,7 +441,8 @@ pub fn joint_limit_detail(
             }
         }
     };
-    let mut allowed = ArcSet::full();
+    let mut allowed = within.clone();
+    let mut emptied_by = None;
     let mut roots = Roots::new();
     let mut keep = SmallVec::<[(Real, Real); 16]>::new();
     for j in [0, 1, 2, 4, 5, 6] {
@@ -377,13 +492,17 @@ pub fn joint_limit_detail(
             ArcSet::from_arcs(keep.iter().copied())
         };
         allowed = allowed.intersection(&joint_set);
+        if allowed.is_empty() {
+            emptied_by = Some(j);
+        }
     }
     if !singular_bands.is_empty() {
         allowed = allowed.intersection(&singular_bands.complement());
     }
-    Ok(JointLimitArcs {
+    Ok(JointBoundArcs {
         allowed,
         singular_bands,
+        emptied_by,
     })
 }
 
@@ -437,7 +556,7 @@ pub fn joint_limit_arcs_all(
 mod tests {
     use super::*;
     use crate::kinematics::forward_kinematics;
-    use crate::math::{JointVector, angle_diff};
+    use crate::math::angle_diff;
     use crate::robot::{ArmSpec, JointMap, PRESET_NAMES, preset};
     use crate::testing::Rng;
 
@@ -719,6 +838,123 @@ mod tests {
             checked >= 20 && narrow >= 10,
             "{checked} arcs built, {narrow} in [1e-6, 1e-4)"
         );
+    }
+
+    /// The speed-reachable set of one period: `joint_bound_arcs` with `JointBounds::step` is,
+    /// away from its boundaries and the singular bands, exactly the set of elbow angles whose
+    /// IK is inside the position limits with every `|Δq_j| ≤ v_j·dt` (checked on DH angles with
+    /// `angle_diff`, not with the bounds' arcs), and every sampled sign change of that
+    /// predicate is a returned boundary. Also within a random `within` arc.
+    #[test]
+    fn speed_bound_arcs_match_dense_sampling() {
+        let settings = JointLimitSettings::default();
+        let mut rng = Rng(41);
+        let (mut partial, mut changes) = (0, 0);
+        for model in models() {
+            let v = *model.velocity_limits();
+            for case in 0..6 {
+                let q = random_q(&mut rng, &model);
+                let t = IkTarget::new(&model, &forward_kinematics(&model, &q)).unwrap();
+                let b = Branch::of(&q);
+                // Start near the pose's own solution at a nearby angle (as a session would be),
+                // or anywhere on the circle, with a period between 1 ms and 50 ms.
+                let a_from = crate::kinematics::elbow_angle(&model, &q) + rng.range(-0.3, 0.3);
+                let from = t.solve_branch(&model, a_from, b).q;
+                let from = JointVector::from_fn(|j, _| from[j] + rng.range(-0.02, 0.02));
+                let dt = [1e-3, 1e-2, 5e-2][case % 3];
+                let bounds = JointBounds::step(&model, &from, dt);
+                let within = if case % 2 == 0 {
+                    ArcSet::full()
+                } else {
+                    let c = rng.range(-PI, PI);
+                    ArcSet::arc(c - 1.0, c + 1.0)
+                };
+                let d = joint_bound_arcs(&model, &t, b, &bounds, &within, &settings).unwrap();
+                let set = &d.allowed;
+                assert!(set.intersection(&within) == *set, "not inside `within`");
+                if !set.is_empty() && !set.is_full() {
+                    partial += 1;
+                }
+                let ok = |a: Real| {
+                    let s = t.solve_branch(&model, a, b).q;
+                    within.contains_within(a, 0.0)
+                        && model.within_limits(&s)
+                        && (0..7).all(|j| angle_diff(s[j], from[j]).abs() <= v[j] * dt)
+                };
+                let ends = boundaries(set);
+                let mut all_ends = ends.clone();
+                all_ends.extend(boundaries(&within));
+                let near_end = |a: Real| {
+                    all_ends
+                        .iter()
+                        .any(|e| angle_diff(a, *e).abs() < NEAR_BOUNDARY)
+                };
+                let in_band = |a: Real| d.singular_bands.contains_within(a, NEAR_BOUNDARY);
+                let n = SAMPLES;
+                let alphas: Vec<Real> = (0..n)
+                    .map(|k| -PI + 2.0 * PI * (k as Real + 0.5) / n as Real)
+                    .collect();
+                let f: Vec<bool> = alphas.iter().map(|&a| ok(a)).collect();
+                let what = format!("{} case {case}", model.name());
+                for (k, &a) in alphas.iter().enumerate() {
+                    if near_end(a) || in_band(a) {
+                        continue;
+                    }
+                    assert_eq!(set.contains_within(a, 0.0), f[k], "{what}: α = {a}");
+                }
+                for k in 0..n {
+                    let k1 = (k + 1) % n;
+                    if f[k] == f[k1] || in_band(alphas[k]) || in_band(alphas[k1]) {
+                        continue;
+                    }
+                    let (mut lo, mut hi) = (alphas[k], alphas[k1]);
+                    if k1 == 0 {
+                        hi += 2.0 * PI;
+                    }
+                    let f_lo = f[k];
+                    while hi - lo > 1e-13 {
+                        let mid = 0.5 * (lo + hi);
+                        if ok(mid) == f_lo {
+                            lo = mid;
+                        } else {
+                            hi = mid;
+                        }
+                    }
+                    let x = 0.5 * (lo + hi);
+                    let dist = all_ends
+                        .iter()
+                        .map(|e| angle_diff(x, *e).abs())
+                        .fold(Real::INFINITY, Real::min);
+                    assert!(dist < BOUNDARY_TOL, "{what}: change at {x} is {dist} off");
+                    changes += 1;
+                }
+            }
+        }
+        assert!(partial >= 6 && changes >= 12, "{partial} {changes}");
+    }
+
+    #[test]
+    fn bounds_are_arcs_across_the_cut() {
+        let model = preset("paper").unwrap();
+        // An unlimited joint near π: its reachable arc crosses ±π.
+        let mut from = JointVector::zeros();
+        from[0] = PI - 0.01;
+        let mut spec = model.spec().clone();
+        spec.velocity = [1.0; 7];
+        let m = ArmModel::new(spec).unwrap();
+        let b = JointBounds::step(&m, &from, 0.05);
+        assert!(b.allows(0, PI - 0.05) && b.allows(0, -PI + 0.03) && b.allows(0, PI));
+        assert!(!b.allows(0, -PI + 0.05) && !b.allows(0, PI - 0.07));
+        // A position-limited joint farther outside its own limits than one period's motion
+        // allows nothing; nearer, the way back inside.
+        let iiwa = preset("iiwa14").unwrap();
+        let mut q = JointVector::zeros();
+        q[0] = iiwa.upper()[0] + 0.01;
+        let q = iiwa.joint_map().to_dh(&q);
+        let b = JointBounds::step(&iiwa, &q, 1e-3);
+        assert!(!b.allows(0, iiwa.upper()[0]) && !b.allows(0, 0.0));
+        let b = JointBounds::step(&iiwa, &q, 1.0);
+        assert!(b.allows(0, iiwa.upper()[0]) && !b.allows(0, iiwa.upper()[0] + 0.005));
     }
 
     #[test]

@@ -11,10 +11,15 @@
 
 use smallvec::SmallVec;
 
-use crate::kinematics::{Branch, ElbowCircle, IkTarget};
+use nalgebra::{Translation3, UnitQuaternion};
+
+use crate::kinematics::{Branch, ElbowCircle, IkTarget, forward_kinematics};
 use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
 use crate::qp::{ElbowProblem, ElbowQp, LinearRow, QpError, QpSettings, QpStatus, SolverSettings};
-use crate::redundancy::joint_limits::{JointLimitSettings, joint_limit_arcs};
+use crate::redundancy::joint_limits::{
+    JointBoundArcs, JointBounds, JointLimitSettings, joint_bound_arcs, joint_limit_arcs,
+};
+use crate::redundancy::planes::FixedPoint;
 use crate::redundancy::{ArcSet, Plane, PlaneArcs, Violation, plane_safe_arcs};
 use crate::robot::ArmModel;
 use crate::world::{
@@ -45,6 +50,26 @@ fn bucket(need: usize, cap: usize) -> usize {
 /// The QP answer is re-linearised only while it moves by more than this (radians): exactness
 /// comes from the check after the QP, the linearisation only steers the choice.
 pub const RELINEARISE_TOL: Real = 0.02;
+
+/// Probes a tracking step may spend bracketing the feasible fraction of the geodesic before
+/// [`ResolverSettings::tracking_iterations`] bisections refine it.
+const MAX_BRACKET_PROBES: u32 = 24;
+
+/// A tracking advance below this (metres, with rotations weighted by [`TRACK_LENGTH`]) counts
+/// as no motion: the step holds.
+const MIN_ADVANCE: Real = 1e-7;
+
+/// Metres per radian in the distance that guesses a tracking step's first probe (a guess only:
+/// the probes decide).
+const TRACK_LENGTH: Real = 0.1;
+
+/// The least elbow motion (radians) that counts as a move when no fraction of the geodesic is
+/// feasible and the elbow alone moves.
+const ELBOW_ONLY_MIN: Real = 1e-9;
+
+/// Most exact clearances per arc set when a refusal is classified (the search for a
+/// configuration itself uses [`ResolverSettings::fallback_samples`]).
+pub const CLASSIFY_SAMPLES: usize = 64;
 
 /// Spacing of the elbow angles tried when a session starts without state, radians.
 pub const START_SAMPLE_STEP: Real = PI / 36.0;
@@ -77,9 +102,28 @@ pub struct ResolverSettings {
     pub joint_limits: JointLimitSettings,
     /// QP weights and solver settings.
     pub qp: QpSettings,
-    /// Samples of the allowed δ interval searched when the linearised QP answer fails the exact
-    /// clearance check.
+    /// Samples of the feasible set searched (exact clearance at each) when the QP's answer
+    /// fails the exact check, and per set when a failure is classified. Default 256.
     pub fallback_samples: usize,
+    /// Bisection trials along the pose geodesic when the target cannot be reached exactly in
+    /// this step (each an exact feasible-set computation and IK); the fraction found is within
+    /// `2^−n` of the largest feasible one the bisection brackets. Default 10.
+    pub tracking_iterations: u32,
+    /// Exact clearance evaluations per tracking trial when the first candidate angle is too
+    /// close to an obstacle. Default 8.
+    pub tracking_samples: usize,
+    /// Weight of the joint-speed margins in the QP's margin epigraph (dimensionless): each
+    /// joint contributes `w·(1 − |Δq_j| / (v_j·dt_h))`, with `dt_h = dt · (1 + lookahead)`, to
+    /// the same capped minimum as the normalised position margins, so the QP prefers an elbow
+    /// angle that keeps every joint well inside its speed limit rather than one that drives a
+    /// single joint to it. 0 turns the term off. Default 1.
+    pub speed_margin_weight: Real,
+    /// Look-ahead of the speed margins, in steps (dimensionless, ≥ 0): the joint step of this
+    /// command is compared with `v·dt·(1 + lookahead)` after adding `lookahead` times the
+    /// previous step's joint motion, i.e. the joints' recent velocity extrapolated over
+    /// `lookahead` more periods, so a joint that is about to run into its limit is unloaded
+    /// early. Default 4.
+    pub speed_lookahead: Real,
 }
 
 impl Default for ResolverSettings {
@@ -108,6 +152,10 @@ impl Default for ResolverSettings {
                 ..QpSettings::default()
             },
             fallback_samples: 256,
+            tracking_iterations: 10,
+            tracking_samples: 8,
+            speed_margin_weight: 1.0,
+            speed_lookahead: 4.0,
         }
     }
 }
@@ -201,8 +249,32 @@ impl ResolverSettings {
         check(
             "fallback_samples",
             self.fallback_samples as Real,
-            self.fallback_samples >= 2,
-            "must be ≥ 2",
+            (2..=500).contains(&self.fallback_samples),
+            "must be in [2, 500]",
+        )?;
+        check(
+            "tracking_iterations",
+            self.tracking_iterations as Real,
+            self.tracking_iterations <= 60,
+            "must be ≤ 60",
+        )?;
+        check(
+            "tracking_samples",
+            self.tracking_samples as Real,
+            (1..=500).contains(&self.tracking_samples),
+            "must be in [1, 500]",
+        )?;
+        check(
+            "speed_margin_weight",
+            self.speed_margin_weight,
+            self.speed_margin_weight >= 0.0,
+            "must be ≥ 0",
+        )?;
+        check(
+            "speed_lookahead",
+            self.speed_lookahead,
+            self.speed_lookahead >= 0.0,
+            "must be ≥ 0",
         )?;
         self.joint_limits
             .validate()
@@ -216,12 +288,29 @@ impl ResolverSettings {
     }
 }
 
-/// What a step concluded. Only [`Outcome::Ok`] commands a new configuration; every other outcome
-/// carries the last safe configuration (or none before the first success).
+/// What a step concluded. [`Outcome::Ok`] and [`Outcome::Tracking`] command a new
+/// configuration; every other outcome holds the last safe configuration (or none before the
+/// first success), and names the target's problem.
+///
+/// The refusals are classified exactly, in this order, on the session's branch: the wrist out
+/// of reach ([`Outcome::Unreachable`]); a fixed point too close to a plane or obstacle
+/// ([`Outcome::WristUnsafe`]); no elbow angle inside the joint position limits and the planes
+/// ([`Outcome::JointLimits`], or [`Outcome::NoSafeElbow`] when the planes alone leave none);
+/// then, with obstacles searched by exact clearance at sampled angles
+/// ([`ResolverSettings::fallback_samples`]): safe angles inside the α-rate window but each
+/// needing a joint beyond its speed limit ([`Outcome::VelocityLimited`]), safe angles only
+/// outside the window ([`Outcome::RateLimited`]), or none at all ([`Outcome::NoSafeElbow`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Outcome {
-    /// A safe configuration within every limit.
+    /// A safe configuration within every limit, exactly at the target.
     Ok,
+    /// The target cannot be reached within this step's limits: the configuration commanded is
+    /// exact, safe and within every limit at a pose part of the way along the geodesic from the
+    /// current flange pose to the target ([`Solution::reached`]; the current pose itself, with
+    /// only the elbow moved, when no fraction of the way is feasible); the errors left and the
+    /// binding constraint are in the solution. Against a target that stands still, neither
+    /// error ever grows.
+    Tracking,
     /// The wrist is out of the arm's reach.
     Unreachable,
     /// A point that does not move with α_E (shoulder, wrist, tool, or the hand link) is too close
@@ -244,6 +333,7 @@ impl Outcome {
     pub fn name(self) -> &'static str {
         match self {
             Outcome::Ok => "ok",
+            Outcome::Tracking => "tracking",
             Outcome::Unreachable => "unreachable",
             Outcome::WristUnsafe => "wrist_unsafe",
             Outcome::NoSafeElbow => "no_safe_elbow",
@@ -299,6 +389,80 @@ pub struct Diagnostics {
     pub used_fallback: bool,
     /// The world version the step saw.
     pub world_version: u64,
+    /// When the target was not reached: the smallest fraction of the pose geodesic that was
+    /// tried and found infeasible (where [`Solution::binding`] was seen).
+    pub binding_fraction: Option<Real>,
+}
+
+/// What stopped a step from reaching its target exactly: the constraint that was binding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Binding {
+    /// The wrist is out of the arm's reach.
+    Reach,
+    /// A point that does not move with α is too close to a plane (index in the world's planes).
+    FixedPoint {
+        /// The point.
+        point: FixedPoint,
+        /// The plane.
+        plane: usize,
+    },
+    /// The planes leave no elbow angle.
+    Planes,
+    /// A joint's position limits (0-based joint index; `None` when it is not one joint alone,
+    /// e.g. on every branch of a session's first pose).
+    JointPosition {
+        /// The joint, 0-based.
+        joint: Option<usize>,
+    },
+    /// The α-rate window holds no safe elbow angle.
+    AlphaRate,
+    /// A joint's speed limit over this dt (0-based), `None` when the joints only bind together.
+    JointSpeed {
+        /// The joint, 0-based.
+        joint: Option<usize>,
+    },
+    /// A link too close to an obstacle (index in the world's scene) at every angle left.
+    Clearance {
+        /// The link.
+        link: Link,
+        /// The obstacle.
+        obstacle: usize,
+    },
+    /// The QP solver failed numerically.
+    Solver,
+}
+
+impl std::fmt::Display for Binding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Binding::Reach => write!(f, "the wrist is out of reach"),
+            Binding::FixedPoint { point, plane } => {
+                let p = match point {
+                    FixedPoint::Shoulder => "shoulder",
+                    FixedPoint::Wrist => "wrist",
+                    FixedPoint::Tool => "tool",
+                };
+                write!(f, "the {p} is too close to plane {plane}")
+            }
+            Binding::Planes => write!(f, "no safe elbow angle on this branch for this pose"),
+            Binding::JointPosition { joint: Some(j) } => {
+                write!(f, "joint {} position limit", j + 1)
+            }
+            Binding::JointPosition { joint: None } => write!(f, "joint position limits"),
+            Binding::AlphaRate => write!(f, "elbow-angle rate limit"),
+            Binding::JointSpeed { joint: Some(j) } => write!(f, "joint {} speed limit", j + 1),
+            Binding::JointSpeed { joint: None } => write!(f, "joint speed limits"),
+            Binding::Clearance { link, obstacle } => {
+                let l = match link {
+                    Link::UpperArm => "upper_arm",
+                    Link::Forearm => "forearm",
+                    Link::Hand => "hand",
+                };
+                write!(f, "{l} too close to obstacle {obstacle}")
+            }
+            Binding::Solver => write!(f, "the QP solver failed"),
+        }
+    }
 }
 
 /// One step's answer.
@@ -306,14 +470,60 @@ pub struct Diagnostics {
 pub struct Solution {
     /// Why.
     pub outcome: Outcome,
-    /// The configuration to command, DH angles: the new one when `Ok`, else the last safe one.
+    /// The configuration to command, DH angles: the new one when `Ok` or `Tracking`, else the
+    /// last safe one.
     pub q: Option<JointVector>,
     /// The elbow angle of `q`, radians.
     pub alpha: Option<Real>,
     /// The branch of `q`.
     pub branch: Option<Branch>,
+    /// The flange pose `q` reaches, base frame: the target when `Ok`, the pose part of the way
+    /// along the geodesic when `Tracking`, the held configuration's own pose otherwise (FK of
+    /// `q` equals it to rounding). `None` without `q`.
+    pub reached: Option<Pose>,
+    /// Distance from `reached` to the target's position, metres (NaN without `q`).
+    pub position_error: Real,
+    /// Angle of the rotation from `reached` to the target's orientation, radians (NaN without
+    /// `q`).
+    pub orientation_error: Real,
+    /// What kept the step from the target (`None` when `Ok`): for `Tracking` the constraint
+    /// met just beyond the fraction commanded, for a hold the one met at the smallest
+    /// fraction tried.
+    pub binding: Option<Binding>,
+    /// Whether this step chose the session's start itself (branch and elbow angle, from no
+    /// state): a session for a real robot should be seeded with its current joints instead.
+    pub chose_start: bool,
     /// What the step saw.
     pub diagnostics: Diagnostics,
+}
+
+/// A configuration that passed the independent check at one pose.
+#[derive(Debug, Clone, Copy)]
+struct Found {
+    q: JointVector,
+    alpha: Real,
+    branch: Branch,
+    elbow: Vec3,
+    min_clearance: Option<MinClearance>,
+}
+
+/// Why a pose has no configuration this step.
+#[derive(Debug, Clone, Copy)]
+struct Failure {
+    outcome: Outcome,
+    binding: Binding,
+}
+
+/// What the angle choice at one pose needs.
+struct PoseContext {
+    target: IkTarget,
+    circle: ElbowCircle,
+    tool: Vec3,
+    branch: Branch,
+    alpha_c: Real,
+    /// The configuration the step starts from (speeds are measured from it), if any.
+    from: Option<JointVector>,
+    dt: Real,
 }
 
 /// A session's continuity state.
@@ -348,6 +558,13 @@ pub struct Resolver<'m> {
     /// DH joints at the last linearisation point and their derivative in α (rad/rad).
     q_lin: JointVector,
     dq_lin: JointVector,
+    /// The previous command's target, for the look-ahead of the speed margins.
+    last_target: Option<Pose>,
+    /// The current target extrapolated [`ResolverSettings::speed_lookahead`] steps ahead.
+    ahead: Option<IkTarget>,
+    /// The distance (metres, rotations weighted by [`TRACK_LENGTH`]) the last tracking step
+    /// advanced along its geodesic: the first guess of the next.
+    advance: Option<Real>,
 }
 
 impl std::fmt::Debug for Resolver<'_> {
@@ -368,6 +585,23 @@ pub struct Command {
     pub dt: Real,
     /// A preferred elbow angle (radians), pulled towards with `qp.w_pref`.
     pub preferred_alpha: Option<Real>,
+    /// The robot's measured configuration (DH angles), when known: the step then measures
+    /// continuity, the α rate and the joint speeds from it instead of from the last commanded
+    /// configuration (a real robot lags its commands), and keeps its branch.
+    pub measured: Option<JointVector>,
+}
+
+impl Command {
+    /// A command to `base_from_flange` after `dt` seconds, with no preferred angle and no
+    /// measured joints.
+    pub fn new(base_from_flange: Pose, dt: Real) -> Command {
+        Command {
+            base_from_flange,
+            dt,
+            preferred_alpha: None,
+            measured: None,
+        }
+    }
 }
 
 /// The exact smallest link–obstacle clearance with the elbow at `alpha` on `circle` (every
@@ -442,10 +676,13 @@ impl<'m> Resolver<'m> {
             planes_base: Vec::new(),
             pairs: Vec::with_capacity(64),
             exact_pairs: Vec::with_capacity(64),
-            margins: Vec::with_capacity(14),
+            margins: Vec::with_capacity(64),
             clearances: Vec::with_capacity(settings.qp.clearance_rows),
             q_lin: JointVector::zeros(),
             dq_lin: JointVector::zeros(),
+            last_target: None,
+            ahead: None,
+            advance: None,
             settings,
         })
     }
@@ -481,6 +718,7 @@ impl<'m> Resolver<'m> {
     /// Replaces the state (a stateless caller passes the previous state back in).
     pub fn set_state(&mut self, state: Option<SessionState>) {
         self.state = state;
+        self.last_target = None;
     }
 
     /// The world's planes in the base frame, recomputed every step into a reused buffer (a
@@ -492,13 +730,99 @@ impl<'m> Resolver<'m> {
             .extend(world.planes().iter().map(|p| plane_in_base(p, wb)));
     }
 
-    fn hold(&self, outcome: Outcome, diagnostics: Diagnostics) -> Solution {
+    fn hold(
+        &self,
+        failure: Failure,
+        target: &Pose,
+        chose_start: bool,
+        mut diagnostics: Diagnostics,
+    ) -> Solution {
+        let q = self.state.map(|s| s.q);
+        let reached = q.map(|q| forward_kinematics(self.model, &q));
+        if let Some(q) = &q {
+            self.fill_margins(q, &mut diagnostics);
+        }
+        let (position_error, orientation_error) = reached
+            .as_ref()
+            .map_or((Real::NAN, Real::NAN), |r| pose_error(r, target));
         Solution {
-            outcome,
-            q: self.state.map(|s| s.q),
+            outcome: failure.outcome,
+            q,
             alpha: self.state.map(|s| s.alpha),
             branch: self.state.map(|s| s.branch),
+            reached,
+            position_error,
+            orientation_error,
+            binding: Some(failure.binding),
+            chose_start: chose_start && q.is_some(),
             diagnostics,
+        }
+    }
+
+    /// The normalised joint margins of `q` (DH angles) into the diagnostics.
+    fn fill_margins(&self, q: &JointVector, diag: &mut Diagnostics) {
+        let m = self.model;
+        let q_user = m.joint_map().from_dh(q);
+        for j in 0..7 {
+            diag.joint_margins[j] = joint_margin(m.lower()[j], m.upper()[j], q_user[j]);
+        }
+    }
+
+    /// The joint-speed margin rows (see [`ResolverSettings::speed_margin_weight`]) at the
+    /// linearisation point `alpha`, for a step that moves from a configuration: this step's
+    /// joint motion against `v·dt`, and, when the previous target is known, the motion to the
+    /// target extrapolated [`ResolverSettings::speed_lookahead`] steps ahead against
+    /// `v·dt·(1 + lookahead)`, both at the same elbow angle.
+    fn speed_rows(&mut self, ctx: &PoseContext, alpha: Real, reach: Real) {
+        let w = self.settings.speed_margin_weight;
+        let Some(from) = ctx.from else {
+            return;
+        };
+        if w <= 0.0 {
+            return;
+        }
+        let m = self.model;
+        let v = m.velocity_limits();
+        let h = self.settings.speed_lookahead;
+        let ahead = self.ahead.map(|t| {
+            let (q0, q1, q2) = (
+                t.solve_branch(m, alpha, ctx.branch).q,
+                t.solve_branch(m, alpha + FD_STEP, ctx.branch).q,
+                t.solve_branch(m, alpha - FD_STEP, ctx.branch).q,
+            );
+            (
+                q0,
+                JointVector::from_fn(|j, _| angle_diff(q1[j], q2[j]) / (2.0 * FD_STEP)),
+            )
+        });
+        let cap = self.settings.margin_cap;
+        let push = |rows: &mut Vec<LinearRow>, off: Real, g: Real, room: Real| {
+            for row in [
+                LinearRow {
+                    value: w * (room - off) / room,
+                    slope: -w * g / room,
+                },
+                LinearRow {
+                    value: w * (room + off) / room,
+                    slope: w * g / room,
+                },
+            ] {
+                if row.value - row.slope.abs() * reach <= cap {
+                    rows.push(row);
+                }
+            }
+        };
+        for j in 0..7 {
+            let room = v[j] * ctx.dt;
+            if !(room.is_finite() && room > 0.0) {
+                continue;
+            }
+            let off = angle_diff(self.q_lin[j], from[j]);
+            push(&mut self.margins, off, self.dq_lin[j], room);
+            if let Some((qa, ga)) = &ahead {
+                let off = angle_diff(qa[j], from[j]);
+                push(&mut self.margins, off, ga[j], room * (1.0 + h));
+            }
         }
     }
 
@@ -655,53 +979,30 @@ impl<'m> Resolver<'m> {
         best.map(|(b, joints, alpha, _)| (b, joints, alpha))
     }
 
-    /// Resolves one command against `world`.
-    ///
-    /// # Errors
-    /// [`ResolveError::Request`] for a non-finite pose, `dt ≤ 0` or a non-finite preferred
-    /// angle. Everything else is an [`Outcome`].
-    pub fn step(&mut self, world: &World, command: &Command) -> Result<Solution, ResolveError> {
-        let Command {
-            base_from_flange,
-            dt,
-            preferred_alpha,
-        } = *command;
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(ResolveError::Request(format!(
-                "dt = {dt} s must be finite and > 0"
-            )));
-        }
-        if !base_from_flange
-            .to_homogeneous()
-            .iter()
-            .all(|x| x.is_finite())
-        {
-            return Err(ResolveError::Request("pose has a non-finite entry".into()));
-        }
-        if preferred_alpha.is_some_and(|a| !a.is_finite()) {
-            return Err(ResolveError::Request(
-                "preferred_alpha must be finite".into(),
-            ));
-        }
-        self.map_planes(world);
-        // Rate and speed limits apply over this step's dt: a held step leaves the robot where
-        // it was, so the motion to the next configuration still happens within one dt.
-        let span = dt;
+    /// The exact feasible set of one pose and a configuration in it, or why there is none
+    /// (see [`Resolver::step`]). `samples` bounds the exact-clearance search when obstacles
+    /// reject the first candidate; `use_qp` chooses the angle with the QP (else the feasible
+    /// angle nearest the continuity angle is tried first). Fills `diag` with what it saw.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        &mut self,
+        world: &World,
+        pose: &Pose,
+        dt: Real,
+        preferred_alpha: Option<Real>,
+        use_qp: bool,
+        samples: usize,
+        diag: &mut Diagnostics,
+    ) -> Result<Result<Found, Failure>, ResolveError> {
         let model = self.model;
-        let mut diag = Diagnostics {
-            world_version: world.version(),
-            joint_margins: [Real::NAN; 7],
-            ..Diagnostics::default()
-        };
+        let fail = |outcome, binding| Ok(Err(Failure { outcome, binding }));
 
         // 1. Reach.
-        let Ok(target) = IkTarget::new(model, &base_from_flange) else {
-            return Ok(self.hold(Outcome::Unreachable, diag));
+        let Ok(target) = IkTarget::new(model, pose) else {
+            return fail(Outcome::Unreachable, Binding::Reach);
         };
         let circle = target.circle;
-        let tool = (base_from_flange * model.flange_from_tool())
-            .translation
-            .vector;
+        let tool = (pose * model.flange_from_tool()).translation.vector;
 
         // 2. Planes (exact), and the fixed points.
         let plane_set = match plane_safe_arcs(
@@ -713,8 +1014,15 @@ impl<'m> Resolver<'m> {
         ) {
             Ok(PlaneArcs::Arcs(set)) => set,
             Ok(PlaneArcs::FixedPointUnsafe(v)) => {
+                let first = v[0];
                 diag.violations = v;
-                return Ok(self.hold(Outcome::WristUnsafe, diag));
+                return fail(
+                    Outcome::WristUnsafe,
+                    Binding::FixedPoint {
+                        point: first.point,
+                        plane: first.plane,
+                    },
+                );
             }
             Err(e) => return Err(ResolveError::Request(e.to_string())),
         };
@@ -740,82 +1048,390 @@ impl<'m> Resolver<'m> {
                     link: p.link,
                     obstacle: p.obstacle,
                 });
-                return Ok(self.hold(Outcome::WristUnsafe, diag));
+                return fail(
+                    Outcome::WristUnsafe,
+                    Binding::Clearance {
+                        link: p.link,
+                        obstacle: p.obstacle,
+                    },
+                );
             }
         }
 
-        // 3. Branch, joint arcs, continuity angle.
-        let rate = self.settings.alpha_rate * span;
-        let (branch, joint_set, alpha_c, first) = match self.state {
+        // 3. Branch and continuity angle; the joint-limit arcs (a session's first step gets
+        // them from the start choice).
+        let rate = self.settings.alpha_rate * dt;
+        let (branch, start_joints, alpha_c, from) = match self.state {
             Some(s) => {
-                let joints =
-                    joint_limit_arcs(model, &target, s.branch, &self.settings.joint_limits)
-                        .unwrap_or_else(|_| ArcSet::empty());
                 let ac = circle.angle_of(&s.elbow).unwrap_or(s.alpha);
-                (s.branch, joints, ac, false)
+                (s.branch, None, ac, Some(s.q))
             }
             None => match self.choose_start(&target, &plane_set, preferred_alpha) {
-                Some((b, joints, a)) => (b, joints, a, true),
+                Some((b, joints, a)) => (b, Some(joints), a, None),
                 None => {
                     let any_joint = Branch::ALL.iter().any(|b| {
                         joint_limit_arcs(model, &target, *b, &self.settings.joint_limits)
                             .is_ok_and(|s| !s.is_empty())
                     });
-                    let outcome = if any_joint && plane_set.is_empty() {
-                        Outcome::NoSafeElbow
+                    return if any_joint && plane_set.is_empty() {
+                        fail(Outcome::NoSafeElbow, Binding::Planes)
                     } else {
-                        Outcome::JointLimits
+                        fail(Outcome::JointLimits, Binding::JointPosition { joint: None })
                     };
-                    return Ok(self.hold(outcome, diag));
                 }
             },
         };
         diag.continuity_angle = Some(alpha_c);
-        let safe = plane_set.intersection(&joint_set);
-        diag.joint_arcs = joint_set.clone();
-        diag.safe_arcs = safe.clone();
-        if safe.is_empty() {
-            let outcome = if joint_set.is_empty() || !plane_set.is_empty() {
-                Outcome::JointLimits
+        let ctx = PoseContext {
+            target,
+            circle,
+            tool,
+            branch,
+            alpha_c,
+            from,
+            dt,
+        };
+        let jl = self.settings.joint_limits;
+        let position_arcs = |within: &ArcSet| {
+            joint_bound_arcs(
+                model,
+                &target,
+                branch,
+                &JointBounds::position(model),
+                within,
+                &jl,
+            )
+            .unwrap_or_else(|_| JointBoundArcs {
+                allowed: ArcSet::empty(),
+                singular_bands: ArcSet::empty(),
+                emptied_by: None,
+            })
+        };
+        // The position-limit arcs are needed for the diagnostics of a solved step and to
+        // classify a failure; a tracking probe that succeeds skips them (its speed bounds lie
+        // inside the position limits, so the feasible set is the same).
+        let mut safe: Option<ArcSet> = match (&start_joints, use_qp) {
+            (Some(j), _) => Some(plane_set.intersection(j)),
+            (None, true) => Some(plane_set.intersection(&position_arcs(&ArcSet::full()).allowed)),
+            (None, false) => None,
+        };
+        if let Some(sf) = &safe {
+            let joints = start_joints
+                .clone()
+                .unwrap_or_else(|| position_arcs(&ArcSet::full()).allowed);
+            diag.joint_arcs = joints;
+            diag.safe_arcs = sf.clone();
+        }
+        // Why a pose has no elbow angle within the joint limits and planes at all.
+        let joint_failure = |joint_set: &ArcSet| -> Failure {
+            if plane_set.is_empty() && !joint_set.is_empty() {
+                return Failure {
+                    outcome: Outcome::NoSafeElbow,
+                    binding: Binding::Planes,
+                };
+            }
+            let within = if joint_set.is_empty() {
+                ArcSet::full()
             } else {
-                Outcome::NoSafeElbow
+                plane_set.clone()
             };
-            return Ok(self.hold(outcome, diag));
+            Failure {
+                outcome: Outcome::JointLimits,
+                binding: Binding::JointPosition {
+                    joint: position_arcs(&within).emptied_by,
+                },
+            }
+        };
+        if let Some(sf) = &safe
+            && sf.is_empty()
+        {
+            return Ok(Err(joint_failure(&diag.joint_arcs)));
         }
 
-        // 4. The arc: the one holding α_c, else the nearest within the rate limit.
-        let rate_bound = if first { PI } else { rate };
-        let anchor = if safe.contains(alpha_c) {
-            wrap_angle(alpha_c)
-        } else {
-            let near = safe.nearest(alpha_c).expect("the safe set is not empty");
-            if angle_diff(near, alpha_c).abs() > rate_bound {
-                return Ok(self.hold(Outcome::RateLimited, diag));
-            }
-            near
+        // 4. The exact feasible set: safe ∩ the α-rate window ∩ the angles whose every joint
+        // stays within its speed limit over dt (closed form, from the bounds of each joint's
+        // reachable interval). A session's first step has neither.
+        let window = match from {
+            Some(_) if rate < PI => ArcSet::arc(alpha_c - rate, alpha_c + rate),
+            _ => ArcSet::full(),
         };
-        let arc = safe
+        let (feasible, speed_joint) = match from {
+            Some(q_from) => {
+                let within = safe.as_ref().unwrap_or(&plane_set).intersection(&window);
+                let bounds = JointBounds::step(model, &q_from, dt);
+                let d = joint_bound_arcs(
+                    model,
+                    &target,
+                    branch,
+                    &bounds,
+                    &within,
+                    &self.settings.joint_limits,
+                )
+                .unwrap_or_else(|_| JointBoundArcs {
+                    allowed: ArcSet::empty(),
+                    singular_bands: ArcSet::empty(),
+                    emptied_by: None,
+                });
+                (d.allowed, d.emptied_by)
+            }
+            None => (safe.clone().unwrap_or_default(), None),
+        };
+        // The safe set of a probe, computed only now that it is needed.
+        let safe_set = |safe: &mut Option<ArcSet>| -> ArcSet {
+            safe.get_or_insert_with(|| {
+                plane_set.intersection(&position_arcs(&ArcSet::full()).allowed)
+            })
+            .clone()
+        };
+        if feasible.is_empty() {
+            if !use_qp {
+                // A tracking probe only needs what binds, not the exact outcome.
+                let within = safe.as_ref().unwrap_or(&plane_set).intersection(&window);
+                let binding = if within.is_empty() {
+                    Binding::AlphaRate
+                } else {
+                    Binding::JointSpeed { joint: speed_joint }
+                };
+                return fail(Outcome::VelocityLimited, binding);
+            }
+            let sf = safe_set(&mut safe);
+            if sf.is_empty() {
+                let joints = position_arcs(&ArcSet::full()).allowed;
+                return Ok(Err(joint_failure(&joints)));
+            }
+            return Ok(Err(self.classify(
+                world,
+                &ctx,
+                &sf,
+                &window,
+                speed_joint,
+                samples,
+            )));
+        }
+
+        // 5. The angle: the QP's choice in the feasible arc holding α_c (or the nearest), or
+        // that nearest angle itself; then the independent check, then a search of the whole
+        // feasible set (current elbow first, then nearest to the first choice).
+        let anchor = feasible
+            .nearest(alpha_c)
+            .expect("the feasible set is not empty");
+        let arc = feasible
             .arc_containing(anchor)
-            .expect("the anchor is in the safe set");
+            .expect("the anchor is in the feasible set");
         diag.chosen_arc = Some(arc);
         let d0 = angle_diff(anchor, alpha_c);
-        let (mut lo, mut hi) = if safe.is_full() {
+        let (mut lo, mut hi) = if feasible.is_full() {
             (d0 - PI, d0 + PI)
         } else {
             (d0 - ccw(arc.0, anchor), d0 + ccw(anchor, arc.1))
         };
-        if hi - lo > 2.0 * ARC_INSET && !safe.is_full() {
+        if hi - lo > 2.0 * ARC_INSET && !feasible.is_full() {
             lo += ARC_INSET;
             hi -= ARC_INSET;
         }
-        let (lo, hi) = (lo.max(-rate_bound), hi.min(rate_bound));
-        if lo > hi {
-            return Ok(self.hold(Outcome::RateLimited, diag));
+        let rate_bound = if from.is_some() { rate.min(PI) } else { PI };
+        let mut delta = d0.clamp(lo, hi);
+        if use_qp {
+            match self.solve_qp(world, &ctx, lo, hi, rate_bound, preferred_alpha, diag)? {
+                Some(d) => delta = d,
+                None => return fail(Outcome::SolverFailed, Binding::Solver),
+            }
         }
+        let first_choice = wrap_angle(alpha_c + delta);
+        if let Some(found) = self.check(world, &ctx, first_choice) {
+            return Ok(Ok(found));
+        }
+        diag.used_fallback = true;
+        if let Some(found) = self.search(world, &ctx, &feasible, first_choice, samples) {
+            return Ok(Ok(found));
+        }
+        if !use_qp {
+            let c = self.exact_min_clearance(world, &ctx.circle, first_choice, &ctx.tool);
+            let binding = c.map_or(Binding::JointSpeed { joint: None }, |c| {
+                Binding::Clearance {
+                    link: c.link,
+                    obstacle: c.obstacle,
+                }
+            });
+            return fail(Outcome::NoSafeElbow, binding);
+        }
+        let sf = safe_set(&mut safe);
+        Ok(Err(self.classify(
+            world,
+            &ctx,
+            &sf,
+            &window,
+            speed_joint,
+            samples,
+        )))
+    }
 
-        // 5. QP with bounded re-linearisation.
+    /// Why no angle of the feasible set passed: the exact classification of the outcomes.
+    /// Obstacles are searched (at most `samples`, and at most [`CLASSIFY_SAMPLES`], exact
+    /// clearances per set) in `safe ∩ window`
+    /// (then the speed limits bind), else in `safe` (then the rate window binds), else nothing
+    /// on the branch is clear of the obstacles.
+    fn classify(
+        &mut self,
+        world: &World,
+        ctx: &PoseContext,
+        safe: &ArcSet,
+        window: &ArcSet,
+        speed_joint: Option<usize>,
+        samples: usize,
+    ) -> Failure {
+        let samples = samples.min(CLASSIFY_SAMPLES);
+        let in_window = safe.intersection(window);
+        let mut worst: Option<MinClearance> = None;
+        if self.any_clear(world, ctx, &in_window, samples, &mut worst) {
+            // The joint whose reachable interval closed the set (the angles in the window are
+            // inside the position limits, so it is that joint's speed that binds).
+            return Failure {
+                outcome: Outcome::VelocityLimited,
+                binding: Binding::JointSpeed { joint: speed_joint },
+            };
+        }
+        if self.any_clear(world, ctx, safe, samples, &mut worst) {
+            return Failure {
+                outcome: Outcome::RateLimited,
+                binding: Binding::AlphaRate,
+            };
+        }
+        Failure {
+            outcome: Outcome::NoSafeElbow,
+            binding: worst.map_or(Binding::Planes, |m| Binding::Clearance {
+                link: m.link,
+                obstacle: m.obstacle,
+            }),
+        }
+    }
+
+    /// Whether some angle of `set` is clear of every obstacle (sampled: the arcs' midpoints
+    /// and up to `samples` points spread by width); records the best clearance seen.
+    fn any_clear(
+        &mut self,
+        world: &World,
+        ctx: &PoseContext,
+        set: &ArcSet,
+        samples: usize,
+        best: &mut Option<MinClearance>,
+    ) -> bool {
+        if set.is_empty() {
+            return false;
+        }
+        if world.scene().is_empty() {
+            return true;
+        }
+        let d_min = self.settings.safety_distance;
+        let total = set.width().max(1e-300);
+        for (s0, e0) in set.arcs() {
+            let n = ((samples as Real * (e0 - s0) / total).ceil() as usize).max(1);
+            for k in 0..n {
+                let a = s0 + (e0 - s0) * (k as Real + 0.5) / n as Real;
+                let c = self.exact_min_clearance(world, &ctx.circle, a, &ctx.tool);
+                match c {
+                    None => return true,
+                    Some(c) if c.value >= d_min => return true,
+                    Some(c) => {
+                        if best.is_none_or(|b| c.value > b.value) {
+                            *best = Some(c);
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    /// IK at `alpha` and the independent check (position limits, joint speeds from the
+    /// session's configuration over dt, exact clearance); `None` when any fails.
+    fn check(&mut self, world: &World, ctx: &PoseContext, alpha: Real) -> Option<Found> {
+        let model = self.model;
+        let sol = ctx.target.solve_branch(model, alpha, ctx.branch);
+        if !model.within_limits(&sol.q) {
+            return None;
+        }
+        let v = model.velocity_limits();
+        if let Some(pq) = ctx.from
+            && (0..7).any(|j| angle_diff(sol.q[j], pq[j]).abs() > v[j] * ctx.dt)
+        {
+            return None;
+        }
+        let c = self.exact_min_clearance(world, &ctx.circle, alpha, &ctx.tool);
+        if c.is_some_and(|c| c.value < self.settings.safety_distance) {
+            return None;
+        }
+        Some(Found {
+            q: sol.q,
+            alpha,
+            branch: ctx.branch,
+            elbow: ctx.circle.point(alpha),
+            min_clearance: c,
+        })
+    }
+
+    /// The sampled search of the feasible set when the first choice failed the check: the
+    /// current elbow first (holding still is often the answer), then the samples nearest the
+    /// first choice.
+    fn search(
+        &mut self,
+        world: &World,
+        ctx: &PoseContext,
+        feasible: &ArcSet,
+        first_choice: Real,
+        samples: usize,
+    ) -> Option<Found> {
+        let mut cands: SmallVec<[Real; 512]> = SmallVec::new();
+        if feasible.contains(ctx.alpha_c) {
+            cands.push(wrap_angle(ctx.alpha_c));
+        }
+        let total = feasible.width().max(1e-300);
+        let n = samples.max(2);
+        for (s0, e0) in feasible.arcs() {
+            let (s1, e1) = if e0 - s0 > 2.0 * ARC_INSET {
+                (s0 + ARC_INSET, e0 - ARC_INSET)
+            } else {
+                (s0, e0)
+            };
+            let m = ((n as Real * (e1 - s1) / total).ceil() as usize).clamp(1, n);
+            for k in 0..m {
+                let t = if m == 1 {
+                    0.5
+                } else {
+                    k as Real / (m - 1) as Real
+                };
+                if cands.len() < cands.inline_size() {
+                    cands.push(wrap_angle(s1 + (e1 - s1) * t));
+                }
+            }
+        }
+        let keep_first = usize::from(feasible.contains(ctx.alpha_c));
+        cands[keep_first..].sort_by(|a, b| {
+            angle_diff(*a, first_choice)
+                .abs()
+                .total_cmp(&angle_diff(*b, first_choice).abs())
+        });
+        cands.into_iter().find_map(|a| self.check(world, ctx, a))
+    }
+
+    /// The elbow QP over `δ ∈ [lo, hi]` with bounded re-linearisation; `None` when the solver
+    /// failed numerically. An infeasible linearisation leaves the last answer (the check and
+    /// the search decide).
+    #[allow(clippy::too_many_arguments)]
+    fn solve_qp(
+        &mut self,
+        world: &World,
+        ctx: &PoseContext,
+        lo: Real,
+        hi: Real,
+        rate_bound: Real,
+        preferred_alpha: Option<Real>,
+        diag: &mut Diagnostics,
+    ) -> Result<Option<Real>, ResolveError> {
+        let alpha_c = ctx.alpha_c;
         let delta_pref = preferred_alpha.map_or(0.0, |p| angle_diff(p, alpha_c));
-        let mut delta0 = d0.clamp(lo, hi);
+        let d0 = 0.0_f64.clamp(lo, hi);
+        let mut delta0 = d0;
         let mut delta = delta0;
         for _ in 0..self.settings.max_linearisations {
             let a0 = alpha_c + delta0;
@@ -823,37 +1439,14 @@ impl<'m> Resolver<'m> {
             let reach = (hi - delta0)
                 .max(delta0 - lo)
                 .min(self.settings.trust_radius);
-            self.margin_rows(&target, a0, branch, reach);
-            self.clearance_rows(world, &circle, a0, &tool, reach);
+            self.margin_rows(&ctx.target, a0, ctx.branch, reach);
+            self.speed_rows(ctx, a0, reach);
+            self.clearance_rows(world, &ctx.circle, a0, &ctx.tool, reach);
             prune_dominated(&mut self.margins, reach);
             prune_dominated(&mut self.clearances, reach);
-            // Joint speeds, linearised: |q_j(δ) − q_prev,j| ≤ v_j·span gives an interval of δ
-            // per joint; their intersection bounds the QP (the exact check follows).
-            let (mut vlo, mut vhi) = (lo, hi);
-            if let Some(st) = &self.state {
-                for (j, vj) in model.velocity_limits().iter().enumerate() {
-                    if !vj.is_finite() {
-                        continue;
-                    }
-                    let off = angle_diff(self.q_lin[j], st.q[j]);
-                    let (g, room) = (self.dq_lin[j], vj * span);
-                    if g.abs() < 1e-12 {
-                        continue;
-                    }
-                    // off + g (δ − δ0) ∈ [−room, room]
-                    let (a, b) = ((-room - off) / g + delta0, (room - off) / g + delta0);
-                    vlo = vlo.max(a.min(b));
-                    vhi = vhi.min(a.max(b));
-                }
-            }
-            if vlo > vhi {
-                // Even the linearised speeds cannot be met: let the exact check decide on the
-                // interval (it may still find a slower angle).
-                break;
-            }
             let problem = ElbowProblem {
-                delta_lo: vlo,
-                delta_hi: vhi,
+                delta_lo: lo,
+                delta_hi: hi,
                 rate: rate_bound,
                 delta_0: delta0,
                 trust_radius: self.settings.trust_radius,
@@ -864,132 +1457,352 @@ impl<'m> Resolver<'m> {
                 margin_cap: self.settings.margin_cap,
                 clearance_cap: self.settings.clearance_cap,
             };
-            let sol = {
-                let key = (
-                    bucket(self.margins.len(), self.settings.qp.margin_rows),
-                    bucket(self.clearances.len(), self.settings.qp.clearance_rows),
-                );
-                let i = match self.qps.iter().position(|(k, _)| *k == key) {
-                    Some(i) => i,
-                    None => {
-                        let qs = QpSettings {
-                            margin_rows: key.0,
-                            clearance_rows: key.1,
-                            ..self.settings.qp
-                        };
-                        self.qps.push((key, ElbowQp::new(qs)?));
-                        self.qps.len() - 1
-                    }
-                };
-                let r = self.qps[i].1.solve(&problem)?;
-                if std::env::var_os("ER_DBG").is_some() {
-                    eprintln!(
-                        "KEY {} {} m{} c{} it{}",
-                        key.0,
-                        key.1,
-                        self.margins.len(),
-                        self.clearances.len(),
-                        r.iterations
-                    );
+            let key = (
+                bucket(self.margins.len(), self.settings.qp.margin_rows),
+                bucket(self.clearances.len(), self.settings.qp.clearance_rows),
+            );
+            let i = match self.qps.iter().position(|(k, _)| *k == key) {
+                Some(i) => i,
+                None => {
+                    let qs = QpSettings {
+                        margin_rows: key.0,
+                        clearance_rows: key.1,
+                        ..self.settings.qp
+                    };
+                    self.qps.push((key, ElbowQp::new(qs)?));
+                    self.qps.len() - 1
                 }
-                r
             };
+            let sol = self.qps[i].1.solve(&problem)?;
             diag.linearisations += 1;
             diag.qp_certified += u32::from(sol.certified);
             diag.qp_iterations += sol.iterations;
             diag.qp_status = Some(sol.status);
             if !sol.status.has_solution() {
                 if sol.status.is_infeasible() {
-                    // The linearised clearances cannot all hold: the sampled search decides.
                     break;
                 }
-                return Ok(self.hold(Outcome::SolverFailed, diag));
+                return Ok(None);
             }
-            delta = sol.delta.clamp(vlo, vhi);
+            delta = sol.delta.clamp(lo, hi);
             let moved = (delta - delta0).abs();
             delta0 = delta;
             if moved < RELINEARISE_TOL {
                 break;
             }
         }
-
-        // 6. IK and the independent check: limits, exact clearance, joint speeds. If the QP's
-        // answer fails it (the linearisation was wrong), the allowed interval is searched,
-        // nearest first, for an angle that passes; nothing unchecked is ever called Ok.
-        let d_min = self.settings.safety_distance;
-        let prev_q = self.state.map(|s| s.q);
-        let v = *model.velocity_limits();
-        let check =
-            |this: &mut Self, a: Real| -> Result<(JointVector, Option<MinClearance>), Outcome> {
-                let sol = target.solve_branch(model, a, branch);
-                if !model.within_limits(&sol.q) {
-                    return Err(Outcome::JointLimits);
-                }
-                if let Some(pq) = prev_q
-                    && (0..7).any(|j| angle_diff(sol.q[j], pq[j]).abs() > v[j] * span)
-                {
-                    return Err(Outcome::VelocityLimited);
-                }
-                let c = this.exact_min_clearance(world, &circle, a, &tool);
-                if c.is_some_and(|c| c.value < d_min) {
-                    return Err(Outcome::NoSafeElbow);
-                }
-                Ok((sol.q, c))
-            };
-        let mut alpha = wrap_angle(alpha_c + delta);
-        let checked = match check(self, alpha) {
-            Ok(x) => x,
-            Err(first) => {
-                diag.used_fallback = true;
-                let n = self.settings.fallback_samples;
-                let mut cands: SmallVec<[Real; 512]> = (0..n)
-                    .map(|k| lo + (hi - lo) * k as Real / (n - 1) as Real)
-                    .collect();
-                // The current elbow first (holding still is often the answer), then nearest
-                // to the QP's choice.
-                cands.push(d0.clamp(lo, hi));
-                cands.sort_by(|a, b| (a - delta).abs().total_cmp(&(b - delta).abs()));
-                let mut found = None;
-                for d in cands {
-                    let a = wrap_angle(alpha_c + d);
-                    if let Ok(x) = check(self, a) {
-                        found = Some((a, x));
-                        break;
-                    }
-                }
-                match found {
-                    Some((a, x)) => {
-                        alpha = a;
-                        x
-                    }
-                    None => {
-                        diag.min_clearance = self.exact_min_clearance(world, &circle, alpha, &tool);
-                        return Ok(self.hold(first, diag));
-                    }
-                }
-            }
-        };
-        let (q, min_c) = checked;
-        diag.min_clearance = min_c;
-        let q_user = model.joint_map().from_dh(&q);
-        for j in 0..7 {
-            diag.joint_margins[j] = joint_margin(model.lower()[j], model.upper()[j], q_user[j]);
-        }
-        let sol_q = q;
-        let elbow = circle.point(alpha);
-        self.state = Some(SessionState {
-            branch,
-            alpha,
-            q: sol_q,
-            elbow,
-            world_version: world.version(),
-        });
-        Ok(Solution {
-            outcome: Outcome::Ok,
-            q: Some(sol_q),
-            alpha: Some(alpha),
-            branch: Some(branch),
-            diagnostics: diag,
-        })
+        Ok(Some(delta))
     }
+
+    /// Resolves one command against `world`.
+    ///
+    /// The pose's exact feasible set (planes ∩ joint limits ∩ the α-rate window ∩ the angles
+    /// at which every joint stays within its speed limit over `dt`, all closed form) is
+    /// searched for a configuration clear of the obstacles (QP, then the exact check, then a
+    /// sampled search). If there is one, the answer is [`Outcome::Ok`]. Otherwise, with a
+    /// session configuration to move from, the largest fraction `s ∈ (0, 1)` of the pose
+    /// geodesic from the current flange pose to the target (position lerp, rotation slerp) for
+    /// which the feasible set holds a clear configuration is found by bisection
+    /// ([`ResolverSettings::tracking_iterations`] exact trials) and commanded as
+    /// [`Outcome::Tracking`]; only when no `s > 0` works is the last configuration held, with
+    /// the target's outcome. Either way [`Solution::binding`] names what stopped the step.
+    ///
+    /// # Errors
+    /// [`ResolveError::Request`] for a non-finite pose, `dt ≤ 0`, a non-finite preferred
+    /// angle or measured configuration. Everything else is an [`Outcome`].
+    pub fn step(&mut self, world: &World, command: &Command) -> Result<Solution, ResolveError> {
+        let Command {
+            base_from_flange,
+            dt,
+            preferred_alpha,
+            measured,
+        } = *command;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ResolveError::Request(format!(
+                "dt = {dt} s must be finite and > 0"
+            )));
+        }
+        if !base_from_flange
+            .to_homogeneous()
+            .iter()
+            .all(|x| x.is_finite())
+        {
+            return Err(ResolveError::Request("pose has a non-finite entry".into()));
+        }
+        if preferred_alpha.is_some_and(|a| !a.is_finite()) {
+            return Err(ResolveError::Request(
+                "preferred_alpha must be finite".into(),
+            ));
+        }
+        if let Some(q) = measured {
+            if !q.iter().all(|x| x.is_finite()) {
+                return Err(ResolveError::Request(
+                    "measured joints must be finite".into(),
+                ));
+            }
+            // Continuity, rate and speeds from where the robot is, not where it was told to be.
+            self.seed(&q, self.state.map_or(world.version(), |s| s.world_version));
+        }
+        self.map_planes(world);
+        let h = self.settings.speed_lookahead;
+        self.ahead = match self.last_target.replace(base_from_flange) {
+            Some(prev) if h > 0.0 && self.settings.speed_margin_weight > 0.0 => {
+                IkTarget::new(self.model, &geodesic(&prev, &base_from_flange, 1.0 + h)).ok()
+            }
+            _ => None,
+        };
+        let chose_start = self.state.is_none();
+        let mut diag = Diagnostics {
+            world_version: world.version(),
+            joint_margins: [Real::NAN; 7],
+            ..Diagnostics::default()
+        };
+        let samples = self.settings.fallback_samples;
+        let at_target = self.evaluate(
+            world,
+            &base_from_flange,
+            dt,
+            preferred_alpha,
+            true,
+            samples,
+            &mut diag,
+        )?;
+        let failure = match at_target {
+            Ok(found) => {
+                return Ok(self.commit(
+                    Outcome::Ok,
+                    found,
+                    &base_from_flange,
+                    &base_from_flange,
+                    None,
+                    chose_start,
+                    diag,
+                ));
+            }
+            Err(f) => f,
+        };
+        let Some(state) = self.state.filter(|_| self.settings.tracking_iterations > 0) else {
+            return Ok(self.hold(failure, &base_from_flange, chose_start, diag));
+        };
+
+        // Tracking: a bracket of the feasible fraction of the pose geodesic from where the arm
+        // is, then bisection. The first probe is a guess from the previous step's advance (a
+        // guess only: the bracket decides).
+        let start = forward_kinematics(self.model, &state.q);
+        let (d_p, d_r) = pose_error(&start, &base_from_flange);
+        let dist = d_p + TRACK_LENGTH * d_r;
+        let mut s = match self.advance {
+            Some(a) if dist > 0.0 => (a / dist).clamp(1e-12, 0.5),
+            _ => 0.5,
+        };
+        // Where the arm is must itself be feasible (a world change may have put it inside a
+        // clearance): else no motion from it is checked safe, and the step holds.
+        let mut scratch = Diagnostics::default();
+        if let Err(f) = self.evaluate(
+            world,
+            &start,
+            dt,
+            preferred_alpha,
+            false,
+            self.settings.tracking_samples,
+            &mut scratch,
+        )? {
+            diag.binding_fraction = Some(0.0);
+            return Ok(self.hold(
+                Failure {
+                    outcome: failure.outcome,
+                    binding: f.binding,
+                },
+                &base_from_flange,
+                chose_start,
+                diag,
+            ));
+        }
+        let (mut lo, mut hi) = (0.0, 1.0);
+        let mut best: Option<(Real, Found)> = None;
+        let mut binding = failure.binding;
+        let rel = (0.5 as Real).powi(self.settings.tracking_iterations as i32);
+        let (mut up, mut down) = (1.1, 0.8);
+        for _ in 0..self.settings.tracking_iterations + MAX_BRACKET_PROBES {
+            let pose = geodesic(&start, &base_from_flange, s);
+            let mut scratch = Diagnostics::default();
+            let ok = match self.evaluate(
+                world,
+                &pose,
+                dt,
+                preferred_alpha,
+                false,
+                self.settings.tracking_samples,
+                &mut scratch,
+            )? {
+                Ok(found) => {
+                    lo = s;
+                    best = Some((s, found));
+                    true
+                }
+                Err(f) => {
+                    hi = s;
+                    binding = f.binding;
+                    false
+                }
+            };
+            s = if best.is_none() {
+                // Down until something moves; a motion below MIN_ADVANCE is none.
+                if s * dist <= MIN_ADVANCE {
+                    break;
+                }
+                let next = s * down;
+                down = 0.25;
+                next
+            } else if ok && hi >= 1.0 {
+                // Up until a probe fails (the target itself failed).
+                let next = (s * up).min(0.5 * (1.0 + s));
+                up = 2.0;
+                next
+            } else {
+                if hi - lo <= rel * hi {
+                    break;
+                }
+                0.5 * (lo + hi)
+            };
+        }
+        if best.is_none() {
+            // Nothing along the geodesic moves: the elbow alone may still (the pose stays, so
+            // no error grows), with the QP's speed margins toward the target steering it out
+            // of what blocks the joints — e.g. a wrist or shoulder singularity.
+            let mut sdiag = Diagnostics {
+                world_version: world.version(),
+                joint_margins: [Real::NAN; 7],
+                binding_fraction: Some(hi),
+                ..Diagnostics::default()
+            };
+            let saved = self.ahead;
+            self.ahead = IkTarget::new(self.model, &base_from_flange).ok();
+            let r = self.evaluate(
+                world,
+                &start,
+                dt,
+                preferred_alpha,
+                true,
+                self.settings.tracking_samples,
+                &mut sdiag,
+            );
+            self.ahead = saved;
+            if let Ok(found) = r?
+                && angle_diff(found.alpha, state.alpha).abs() > ELBOW_ONLY_MIN
+            {
+                return Ok(self.commit(
+                    Outcome::Tracking,
+                    found,
+                    &start,
+                    &base_from_flange,
+                    Some(binding),
+                    chose_start,
+                    sdiag,
+                ));
+            }
+        }
+        let Some((s, probe)) = best else {
+            diag.binding_fraction = Some(hi);
+            return Ok(self.hold(
+                Failure {
+                    outcome: failure.outcome,
+                    binding,
+                },
+                &base_from_flange,
+                chose_start,
+                diag,
+            ));
+        };
+        // The probe's configuration is exact and checked; the QP may still find a better angle
+        // at the same pose.
+        let pose = geodesic(&start, &base_from_flange, s);
+        let mut tdiag = Diagnostics {
+            world_version: world.version(),
+            joint_margins: [Real::NAN; 7],
+            binding_fraction: Some(hi),
+            ..Diagnostics::default()
+        };
+        let found =
+            match self.evaluate(world, &pose, dt, preferred_alpha, true, samples, &mut tdiag)? {
+                Ok(f) => f,
+                Err(_) => probe,
+            };
+        self.advance = Some(s * dist);
+        Ok(self.commit(
+            Outcome::Tracking,
+            found,
+            &pose,
+            &base_from_flange,
+            Some(binding),
+            chose_start,
+            tdiag,
+        ))
+    }
+
+    /// Stores `found` as the session state and answers with it.
+    #[allow(clippy::too_many_arguments)]
+    fn commit(
+        &mut self,
+        outcome: Outcome,
+        found: Found,
+        reached: &Pose,
+        target: &Pose,
+        binding: Option<Binding>,
+        chose_start: bool,
+        mut diag: Diagnostics,
+    ) -> Solution {
+        diag.min_clearance = found.min_clearance;
+        self.fill_margins(&found.q, &mut diag);
+        self.state = Some(SessionState {
+            branch: found.branch,
+            alpha: found.alpha,
+            q: found.q,
+            elbow: found.elbow,
+            world_version: diag.world_version,
+        });
+        let (position_error, orientation_error) = pose_error(reached, target);
+        Solution {
+            outcome,
+            q: Some(found.q),
+            alpha: Some(found.alpha),
+            branch: Some(found.branch),
+            reached: Some(*reached),
+            position_error,
+            orientation_error,
+            binding,
+            chose_start,
+            diagnostics: diag,
+        }
+    }
+}
+
+/// The flange pose a fraction `s` of the way from `a` to `b`: the position interpolated on the
+/// segment, the rotation on the shortest rotation between them (slerp), so both errors to `b`
+/// shrink by the factor `1 − s`.
+pub fn geodesic(a: &Pose, b: &Pose, s: Real) -> Pose {
+    let p = a.translation.vector + (b.translation.vector - a.translation.vector) * s;
+    let turn = b.rotation * a.rotation.inverse();
+    // The rotation vector as 2·atan2(|v|, w)·v/|v| on the w ≥ 0 cover, accurate near the
+    // identity (an `acos` of w loses half the digits there).
+    let (w, v) = (turn.scalar(), turn.imag());
+    let (w, v) = if w < 0.0 { (-w, -v) } else { (w, v) };
+    let n = v.norm();
+    let log = if n > 0.0 {
+        v * (2.0 * n.atan2(w) / n)
+    } else {
+        Vec3::zeros()
+    };
+    let r = UnitQuaternion::from_scaled_axis(log * s) * a.rotation;
+    Pose::from_parts(Translation3::from(p), r)
+}
+
+/// Position error (metres, Euclidean) and orientation error (radians, the angle of the
+/// rotation between them) of flange pose `a` against `b`.
+pub fn pose_error(a: &Pose, b: &Pose) -> (Real, Real) {
+    let dp = (b.translation.vector - a.translation.vector).norm();
+    // 2·atan2(|v|, |w|) of the relative quaternion: accurate near 0, where `acos` is not.
+    let rel = b.rotation * a.rotation.inverse();
+    let dr = 2.0 * rel.imag().norm().atan2(rel.scalar().abs());
+    (dp, dr)
 }

@@ -178,6 +178,28 @@ pub fn settings(
             }
             s.alpha_rate = r;
         }
+        for (field, value, slot) in [
+            (
+                "options.speed_margin_weight",
+                o.speed_margin_weight,
+                &mut s.speed_margin_weight,
+            ),
+            (
+                "options.speed_lookahead",
+                o.speed_lookahead,
+                &mut s.speed_lookahead,
+            ),
+        ] {
+            if let Some(x) = value {
+                if !(x.is_finite() && x >= 0.0) {
+                    return Err(Error::invalid(
+                        field,
+                        format!("must be finite and >= 0, got {x}"),
+                    ));
+                }
+                *slot = x;
+            }
+        }
     }
     s.validate()
         .map_err(|e| Error::invalid("options", e.to_string()))?;
@@ -449,6 +471,7 @@ pub fn arcs_out(set: &ArcSet) -> Vec<pb::Arc> {
 pub fn outcome_out(o: Outcome) -> pb::Outcome {
     match o {
         Outcome::Ok => pb::Outcome::Ok,
+        Outcome::Tracking => pb::Outcome::Tracking,
         Outcome::Unreachable => pb::Outcome::Unreachable,
         Outcome::WristUnsafe => pb::Outcome::WristUnsafe,
         Outcome::NoSafeElbow => pb::Outcome::NoSafeElbow,
@@ -499,6 +522,20 @@ pub fn solution_out(model: &ArmModel, s: &Solution) -> pb::Solution {
         alpha: s.alpha,
         branch: s.branch.map(|b| u32::from(b.index())),
         diagnostics: Some(diagnostics_out(&s.diagnostics)),
+        reached: s.reached.as_ref().map(pose_out),
+        position_error: s.position_error,
+        orientation_error: s.orientation_error,
+        binding: s.binding.map(|b| b.to_string()).unwrap_or_default(),
+        chose_start: s.chose_start,
+    }
+}
+
+/// Optional measured joints (robot convention): empty for none, else as [`joints`].
+pub fn measured(field: &str, model: &ArmModel, q: &[Real]) -> Result<Option<JointVector>, Error> {
+    if q.is_empty() {
+        Ok(None)
+    } else {
+        joints(field, model, q).map(Some)
     }
 }
 

@@ -524,6 +524,7 @@ fn step(
             integrate_twist(current, t, dt)?
         }
     };
+    let measured = cv::measured("command.measured", resolver.model(), &c.measured)?;
     let s = resolver
         .step(
             world,
@@ -531,6 +532,7 @@ fn step(
                 base_from_flange: pose,
                 dt,
                 preferred_alpha,
+                measured,
             },
         )
         .map_err(|e| Error::invalid("command", e.to_string()))?;

@@ -318,7 +318,8 @@ impl pb::redundancy_server::Redundancy for Handlers {
             .0
             .authorize(request.metadata(), Permission::Use, &r.robot)?;
         let (m, world, settings) = setup(&self.0, &who, &r.robot, &r.world, r.options.as_ref())?;
-        let command = command_in("", r.base_from_flange.as_ref(), r.dt, r.preferred_alpha)?;
+        let mut command = command_in("", r.base_from_flange.as_ref(), r.dt, r.preferred_alpha)?;
+        command.measured = cv::measured("measured", m, &r.measured)?;
         let mut resolver = resolver_from(m, settings, r.state.as_ref())?;
         let s = resolver
             .step(&world, &command)
@@ -542,6 +543,7 @@ fn command_in(
         preferred_alpha: preferred_alpha
             .map(|a| cv::finite(&format!("{prefix}preferred_alpha"), a))
             .transpose()?,
+        measured: None,
     })
 }
 

@@ -136,6 +136,7 @@ pub(crate) fn pose_cmd(seq: u64, p: pb::Pose, dt: f64) -> pb::teleop_request::Ms
         target: Some(pb::teleop_command::Target::BaseFromFlange(p)),
         dt,
         preferred_alpha: None,
+        measured: Vec::new(),
     })
 }
 
