@@ -24,7 +24,7 @@ pub const DEMO_SAFETY: Real = 0.01;
 /// One step of the demo.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DemoRow {
-    /// The paper's parameter t.
+    /// The paper's parameter t, seconds (the flange's y = 150 + 2t mm).
     pub t: Real,
     /// The resolver's outcome.
     pub outcome: Outcome,
@@ -36,7 +36,8 @@ pub struct DemoRow {
     pub elbow_distance: [Real; 2],
     /// Ends of the safe arc the angle was chosen in (radians, unwrapped around `alpha`).
     pub safe_arc: (Real, Real),
-    /// ‖FK(q) − target‖, metres.
+    /// ‖FK(q) − target‖, metres: 0 to rounding when `Ok`, the lag left when `Tracking` or
+    /// held.
     pub tracking_error: Real,
 }
 
@@ -57,6 +58,8 @@ pub struct DemoReport {
     pub max_delta_alpha: Real,
     /// Steps whose outcome was not `Ok`.
     pub not_ok: usize,
+    /// Steps per outcome other than `Ok` (outcome name, count), in order of first appearance.
+    pub not_ok_by_outcome: Vec<(&'static str, usize)>,
 }
 
 /// The paper's target pose at parameter `t` (metres, base frame).
@@ -94,17 +97,22 @@ pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, St
     let required =
         arm.link_radii().upper_arm.max(arm.link_radii().forearm) + settings.safety_distance;
     let mut resolver = Resolver::new(&arm, settings).map_err(|e| e.to_string())?;
-    // The reachable range of t: the wrist within the arm's reach.
-    let ts: Vec<Real> = (0..)
+    // From the first to the last t with the wrist within reach; stretches out of reach in
+    // between are resolved (and reported) like any other step, not skipped.
+    let all: Vec<Real> = (0..)
         .map(|k| -400.0 + k as Real * t_step)
         .take_while(|t| *t <= 400.0)
-        .filter(|t| IkTarget::new(&arm, &paper_pose(*t, amplitude_mm)).is_ok())
         .collect();
+    let reach = |t: &Real| IkTarget::new(&arm, &paper_pose(*t, amplitude_mm)).is_ok();
+    let first = all.iter().position(reach).unwrap_or(all.len());
+    let last = all.iter().rposition(reach).map_or(first, |i| i + 1);
+    let ts: Vec<Real> = all[first..last.max(first)].to_vec();
     let planes = paper_planes();
     let mut rows = Vec::with_capacity(ts.len());
     let mut prev_alpha: Option<Real> = None;
     let mut max_delta_alpha: Real = 0.0;
     let mut not_ok = 0;
+    let mut by_outcome: Vec<(&'static str, usize)> = Vec::new();
     for (i, &t) in ts.iter().enumerate() {
         let pose = paper_pose(t, amplitude_mm);
         let dt = if i == 0 { t_step } else { t - ts[i - 1] };
@@ -121,6 +129,13 @@ pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, St
             .map_err(|e| e.to_string())?;
         if sol.outcome != Outcome::Ok {
             not_ok += 1;
+            match by_outcome
+                .iter_mut()
+                .find(|(n, _)| *n == sol.outcome.name())
+            {
+                Some((_, c)) => *c += 1,
+                None => by_outcome.push((sol.outcome.name(), 1)),
+            }
         }
         let (Some(q), Some(alpha)) = (sol.q, sol.alpha) else {
             continue;
@@ -177,6 +192,7 @@ pub fn run_paper_demo(amplitude_mm: Real, t_step: Real) -> Result<DemoReport, St
         required_distance: required,
         max_delta_alpha,
         not_ok,
+        not_ok_by_outcome: by_outcome,
     })
 }
 
@@ -210,8 +226,13 @@ impl DemoReport {
             self.rows.first().map_or(0.0, |r| r.t),
             self.rows.last().map_or(0.0, |r| r.t),
         );
+        let detail: String = self
+            .not_ok_by_outcome
+            .iter()
+            .map(|(n, c)| format!(", {c} {n}"))
+            .collect();
         format!(
-            "paper demo, amplitude {} mm: {} steps over t ∈ [{t0}, {t1}] ({} not ok)\n  \
+            "paper demo, amplitude {} mm: {} steps over t ∈ [{t0}, {t1}] s ({} not ok{detail})\n  \
              max tracking error  {:.3e} m\n  \
              min elbow–plane distance {:.4} m (required ≥ {:.4} m: link radius + safety)\n  \
              largest |Δα_E| {:.4} rad",
@@ -223,6 +244,58 @@ impl DemoReport {
             self.required_distance,
             self.max_delta_alpha,
         )
+    }
+
+    /// Index ranges of consecutive rows whose step moved the arm (`ok` or `tracking`).
+    fn moving_runs(&self) -> Vec<std::ops::Range<usize>> {
+        let moved = |r: &DemoRow| matches!(r.outcome, Outcome::Ok | Outcome::Tracking);
+        let mut out = Vec::new();
+        let mut start = None;
+        for (i, r) in self.rows.iter().enumerate() {
+            match (moved(r), start) {
+                (true, None) => start = Some(i),
+                (false, Some(s)) => {
+                    out.push(s..i);
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s) = start {
+            out.push(s..self.rows.len());
+        }
+        out
+    }
+
+    /// The t intervals (seconds, half a step either side of the rows) of the rows of `kind`:
+    /// an outcome name, or "held (other)" for every hold but `unreachable` and `wrist_unsafe`.
+    fn spans(&self, kind: &str) -> Vec<(Real, Real)> {
+        let is = |r: &DemoRow| match r.outcome {
+            Outcome::Ok => false,
+            Outcome::Tracking => kind == "tracking",
+            Outcome::Unreachable => kind == "unreachable",
+            Outcome::WristUnsafe => kind == "wrist_unsafe",
+            _ => kind == "held (other)",
+        };
+        let half = if self.rows.len() > 1 {
+            0.5 * (self.rows[1].t - self.rows[0].t)
+        } else {
+            0.5
+        };
+        let mut out: Vec<(Real, Real)> = Vec::new();
+        let mut prev_in = false;
+        for r in &self.rows {
+            let now = is(r);
+            if now {
+                if prev_in && let Some(last) = out.last_mut() {
+                    last.1 = r.t + half;
+                } else {
+                    out.push((r.t - half, r.t + half));
+                }
+            }
+            prev_in = now;
+        }
+        out
     }
 
     /// Writes `STEM.csv` and `STEM.svg` (α_E(t) over its safe band, and the elbow's distance to
@@ -277,10 +350,35 @@ impl DemoReport {
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
-            .x_desc("t")
+            .x_desc("t (s; the flange's y = 150 + 2t mm)")
             .y_desc("α_E (rad, unwrapped)")
             .draw()
             .map_err(|e| e.to_string())?;
+        // Stretches that are not `ok`, shaded by outcome: the arm tracked toward the target, or
+        // held (out of reach, wrist too close to a plane, anything else).
+        for (kind, color) in [
+            ("tracking", RGBColor(230, 200, 0)),
+            ("unreachable", RGBColor(140, 140, 140)),
+            ("wrist_unsafe", RGBColor(255, 140, 0)),
+            ("held (other)", RGBColor(200, 0, 0)),
+        ] {
+            let spans = self.spans(kind);
+            if spans.is_empty() {
+                continue;
+            }
+            let (lo, hi) = (ymin - 0.1, ymax + 0.1);
+            chart
+                .draw_series(
+                    spans
+                        .into_iter()
+                        .map(|(a, b)| Rectangle::new([(a, lo), (b, hi)], color.mix(0.3).filled())),
+                )
+                .map_err(|e| e.to_string())?
+                .label(kind)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 16, y + 5)], color.mix(0.3).filled())
+                });
+        }
         let band: Vec<(Real, Real)> = unwrapped
             .iter()
             .map(|r| (r.0, clamp(r.3)))
@@ -293,14 +391,21 @@ impl DemoReport {
             .legend(|(x, y)| {
                 Rectangle::new([(x, y - 5), (x + 16, y + 5)], GREEN.mix(0.25).filled())
             });
-        chart
-            .draw_series(LineSeries::new(
-                unwrapped.iter().map(|r| (r.0, r.1)),
-                BLUE.stroke_width(2),
-            ))
-            .map_err(|e| e.to_string())?
-            .label("α_E chosen")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
+        // The chosen α_E, drawn only where the arm moved (a held stretch is a gap, not a line).
+        let runs = self.moving_runs();
+        for (k, run) in runs.iter().enumerate() {
+            let series = chart
+                .draw_series(LineSeries::new(
+                    unwrapped[run.clone()].iter().map(|r| (r.0, r.1)),
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?;
+            if k == 0 {
+                series.label("α_E chosen").legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2))
+                });
+            }
+        }
         chart
             .configure_series_labels()
             .border_style(BLACK)
@@ -322,21 +427,28 @@ impl DemoReport {
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
-            .x_desc("t")
+            .x_desc("t (s)")
             .y_desc("distance (m)")
             .draw()
             .map_err(|e| e.to_string())?;
         for (k, color) in [(0usize, RED), (1, MAGENTA)] {
-            chart
-                .draw_series(LineSeries::new(
-                    self.rows.iter().map(|r| (r.t, r.elbow_distance[k])),
-                    color.stroke_width(2),
-                ))
-                .map_err(|e| e.to_string())?
-                .label(format!("plane {}", k + 1))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
-                });
+            for (i, run) in runs.iter().enumerate() {
+                let series = chart
+                    .draw_series(LineSeries::new(
+                        self.rows[run.clone()]
+                            .iter()
+                            .map(|r| (r.t, r.elbow_distance[k])),
+                        color.stroke_width(2),
+                    ))
+                    .map_err(|e| e.to_string())?;
+                if i == 0 {
+                    series
+                        .label(format!("plane {}", k + 1))
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                        });
+                }
+            }
         }
         chart
             .draw_series(LineSeries::new(

@@ -507,6 +507,31 @@ struct Found {
     min_clearance: Option<MinClearance>,
 }
 
+/// How [`Resolver::evaluate`] works on one pose.
+#[derive(Debug, Clone, Copy)]
+struct Mode {
+    /// Choose the angle with the QP.
+    qp: bool,
+    /// Classify a failure exactly (sampling the obstacles over the safe set and the window).
+    exact: bool,
+}
+
+/// The final choice at a pose, failures named cheaply.
+const SOLVE: Mode = Mode {
+    qp: true,
+    exact: false,
+};
+/// A tracking trial.
+const PROBE: Mode = Mode {
+    qp: false,
+    exact: false,
+};
+/// A refusal's exact outcome.
+const EXACT: Mode = Mode {
+    qp: true,
+    exact: true,
+};
+
 /// Why a pose has no configuration this step.
 #[derive(Debug, Clone, Copy)]
 struct Failure {
@@ -981,8 +1006,9 @@ impl<'m> Resolver<'m> {
 
     /// The exact feasible set of one pose and a configuration in it, or why there is none
     /// (see [`Resolver::step`]). `samples` bounds the exact-clearance search when obstacles
-    /// reject the first candidate; `use_qp` chooses the angle with the QP (else the feasible
-    /// angle nearest the continuity angle is tried first). Fills `diag` with what it saw.
+    /// reject the first candidate; `mode.qp` chooses the angle with the QP (else the feasible
+    /// angle nearest the continuity angle is tried first); `mode.exact` classifies a failure
+    /// exactly (else only what binds is named, cheaply). Fills `diag` with what it saw.
     #[allow(clippy::too_many_arguments)]
     fn evaluate(
         &mut self,
@@ -990,7 +1016,7 @@ impl<'m> Resolver<'m> {
         pose: &Pose,
         dt: Real,
         preferred_alpha: Option<Real>,
-        use_qp: bool,
+        mode: Mode,
         samples: usize,
         diag: &mut Diagnostics,
     ) -> Result<Result<Found, Failure>, ResolveError> {
@@ -1110,7 +1136,7 @@ impl<'m> Resolver<'m> {
         // The position-limit arcs are needed for the diagnostics of a solved step and to
         // classify a failure; a tracking probe that succeeds skips them (its speed bounds lie
         // inside the position limits, so the feasible set is the same).
-        let mut safe: Option<ArcSet> = match (&start_joints, use_qp) {
+        let mut safe: Option<ArcSet> = match (&start_joints, mode.qp) {
             (Some(j), _) => Some(plane_set.intersection(j)),
             (None, true) => Some(plane_set.intersection(&position_arcs(&ArcSet::full()).allowed)),
             (None, false) => None,
@@ -1184,7 +1210,7 @@ impl<'m> Resolver<'m> {
             .clone()
         };
         if feasible.is_empty() {
-            if !use_qp {
+            if !mode.exact {
                 // A tracking probe only needs what binds, not the exact outcome.
                 let within = safe.as_ref().unwrap_or(&plane_set).intersection(&window);
                 let binding = if within.is_empty() {
@@ -1231,7 +1257,7 @@ impl<'m> Resolver<'m> {
         }
         let rate_bound = if from.is_some() { rate.min(PI) } else { PI };
         let mut delta = d0.clamp(lo, hi);
-        if use_qp {
+        if mode.qp {
             match self.solve_qp(world, &ctx, lo, hi, rate_bound, preferred_alpha, diag)? {
                 Some(d) => delta = d,
                 None => return fail(Outcome::SolverFailed, Binding::Solver),
@@ -1245,7 +1271,7 @@ impl<'m> Resolver<'m> {
         if let Some(found) = self.search(world, &ctx, &feasible, first_choice, samples) {
             return Ok(Ok(found));
         }
-        if !use_qp {
+        if !mode.exact {
             let c = self.exact_min_clearance(world, &ctx.circle, first_choice, &ctx.tool);
             let binding = c.map_or(Binding::JointSpeed { joint: None }, |c| {
                 Binding::Clearance {
@@ -1558,12 +1584,16 @@ impl<'m> Resolver<'m> {
             ..Diagnostics::default()
         };
         let samples = self.settings.fallback_samples;
+        // Without a configuration to move from, a refusal is final: classify it exactly now.
+        // Otherwise only if the step ends up holding (tracking needs no classification).
+        let tracks = self.state.is_some() && self.settings.tracking_iterations > 0;
+        let first_mode = if tracks { SOLVE } else { EXACT };
         let at_target = self.evaluate(
             world,
             &base_from_flange,
             dt,
             preferred_alpha,
-            true,
+            first_mode,
             samples,
             &mut diag,
         )?;
@@ -1603,14 +1633,15 @@ impl<'m> Resolver<'m> {
             &start,
             dt,
             preferred_alpha,
-            false,
+            PROBE,
             self.settings.tracking_samples,
             &mut scratch,
         )? {
+            let outcome = self.exact_outcome(world, command, &mut diag)?;
             diag.binding_fraction = Some(0.0);
             return Ok(self.hold(
                 Failure {
-                    outcome: failure.outcome,
+                    outcome,
                     binding: f.binding,
                 },
                 &base_from_flange,
@@ -1631,7 +1662,7 @@ impl<'m> Resolver<'m> {
                 &pose,
                 dt,
                 preferred_alpha,
-                false,
+                PROBE,
                 self.settings.tracking_samples,
                 &mut scratch,
             )? {
@@ -1683,7 +1714,7 @@ impl<'m> Resolver<'m> {
                 &start,
                 dt,
                 preferred_alpha,
-                true,
+                SOLVE,
                 self.settings.tracking_samples,
                 &mut sdiag,
             );
@@ -1703,12 +1734,10 @@ impl<'m> Resolver<'m> {
             }
         }
         let Some((s, probe)) = best else {
+            let outcome = self.exact_outcome(world, command, &mut diag)?;
             diag.binding_fraction = Some(hi);
             return Ok(self.hold(
-                Failure {
-                    outcome: failure.outcome,
-                    binding,
-                },
+                Failure { outcome, binding },
                 &base_from_flange,
                 chose_start,
                 diag,
@@ -1723,11 +1752,18 @@ impl<'m> Resolver<'m> {
             binding_fraction: Some(hi),
             ..Diagnostics::default()
         };
-        let found =
-            match self.evaluate(world, &pose, dt, preferred_alpha, true, samples, &mut tdiag)? {
-                Ok(f) => f,
-                Err(_) => probe,
-            };
+        let found = match self.evaluate(
+            world,
+            &pose,
+            dt,
+            preferred_alpha,
+            SOLVE,
+            samples,
+            &mut tdiag,
+        )? {
+            Ok(f) => f,
+            Err(_) => probe,
+        };
         self.advance = Some(s * dist);
         Ok(self.commit(
             Outcome::Tracking,
@@ -1738,6 +1774,29 @@ impl<'m> Resolver<'m> {
             chose_start,
             tdiag,
         ))
+    }
+
+    /// The exact outcome of a refused target (the classification a tracking step skips),
+    /// refilling `diag` with what it saw.
+    fn exact_outcome(
+        &mut self,
+        world: &World,
+        command: &Command,
+        diag: &mut Diagnostics,
+    ) -> Result<Outcome, ResolveError> {
+        let samples = self.settings.fallback_samples;
+        let r = self.evaluate(
+            world,
+            &command.base_from_flange,
+            command.dt,
+            command.preferred_alpha,
+            EXACT,
+            samples,
+            diag,
+        )?;
+        // The target passing now would contradict the first evaluation; report it as the
+        // solver's problem rather than hide it.
+        Ok(r.map_or_else(|f| f.outcome, |_| Outcome::SolverFailed))
     }
 
     /// Stores `found` as the session state and answers with it.
