@@ -138,6 +138,7 @@ fn step_bench(
                         base_from_flange: path[k].1,
                         dt,
                         preferred_alpha: None,
+                        measured: None,
                     },
                 )
                 .expect("a valid command");
