@@ -132,10 +132,7 @@ fn step_bench(
                 r.set_state(None);
             }
             let sol = r
-                .step(
-                    world,
-                    &Command::new(path[k].1, dt),
-                )
+                .step(world, &Command::new(path[k].1, dt))
                 .expect("a valid command");
             total += 1;
             ok += usize::from(sol.outcome == Outcome::Ok);

@@ -36,6 +36,8 @@ impl Drop for Dir {
 struct Served {
     child: std::process::Child,
     ch: Channel,
+    /// The server's log, for the message of a failed stop.
+    log: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
 }
 
 impl Served {
@@ -48,13 +50,23 @@ impl Served {
         let (mut child, addr) = spawn_serve_with(&cfg, &["--data-dir", data.to_str().unwrap()]);
         // Every change logs an audit line: drain them, or a full pipe stalls the server.
         let mut err = child.stderr.take().unwrap();
-        std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = log.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = std::io::Read::read(&mut err, &mut buf) {
+                if n == 0 {
+                    break;
+                }
+                sink.lock().unwrap().extend_from_slice(&buf[..n]);
+            }
+        });
         let ch = Channel::from_shared(format!("http://{addr}"))
             .unwrap()
             .connect()
             .await
             .unwrap();
-        Served { child, ch }
+        Served { child, ch, log }
     }
 
     fn worlds(&self) -> WorldsClient<Channel> {
@@ -64,7 +76,7 @@ impl Served {
     /// SIGTERM, and wait for the exit (without blocking the runtime that drives the client's
     /// side of the connection the server is draining).
     async fn stop(self) {
-        let Served { mut child, ch } = self;
+        let Served { mut child, ch, log } = self;
         drop(ch);
         let pid = child.id().to_string();
         std::process::Command::new("kill")
@@ -82,7 +94,15 @@ impl Served {
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         };
-        assert!(status.success(), "{status}");
+        // The log thread sees the pipe close once the process is gone.
+        std::thread::sleep(Duration::from_millis(50));
+        let log = String::from_utf8_lossy(&log.lock().unwrap()).into_owned();
+        let tail: String = {
+            let mut t: Vec<char> = log.chars().rev().take(3000).collect();
+            t.reverse();
+            t.into_iter().collect()
+        };
+        assert!(status.success(), "{status}; the server's log ends:\n{tail}");
     }
 
     /// SIGKILL: no chance to flush anything.
@@ -202,6 +222,7 @@ async fn world_files_seed_only_what_the_store_lacks() {
         .await
         .unwrap()
         .into_inner();
+    drop(w);
     s.stop().await;
     let s = Served::start(&dir).await;
     let kept = info(&mut s.worlds(), "cell").await.unwrap();

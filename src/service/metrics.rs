@@ -243,10 +243,14 @@ impl<B> Drop for Timed<B> {
         if let Some(r) = self.record.take() {
             // No status seen: the client went away before the call ended.
             let code = r.code.as_deref().unwrap_or("cancelled");
+            let secs = r.began.elapsed().as_secs_f64();
             r.metrics
                 .rpc_seconds
                 .with_label_values(&[r.method.as_str(), code])
-                .observe(r.began.elapsed().as_secs_f64());
+                .observe(secs);
+            // One line per call at debug level (`RUST_LOG=elbowroom=debug`); streams also log
+            // their session's start and end at info.
+            tracing::debug!(method = %r.method, code, secs, "call");
         }
     }
 }

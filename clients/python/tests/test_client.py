@@ -13,8 +13,10 @@ import os
 import pathlib
 import subprocess
 import sys
+import time
 import unittest
 
+import grpc
 import numpy as np
 
 from elbowroom import Client, ElbowroomError, Pose, cuboid, plane
@@ -170,6 +172,16 @@ class ClientTest(unittest.TestCase):
             version = s.update_world(add=[cuboid("box", (0.3, 0.6, 0.2), (0.05, 0.05, 0.05))])
             self.assertGreater(version, 0)
         self.assertGreater(ok, 0)
+
+    def test_a_silent_session_ends_after_its_timeout(self):
+        pose = self.c.fk("iiwa14", self.q0).pose
+        with self.c.teleop("iiwa14", seed=self.q0, session_timeout=0.3) as s:
+            self.assertTrue(s.command(pose, dt=0.01).solution.moves)
+            time.sleep(1.0)
+            with self.assertRaises(ElbowroomError) as e:
+                s.command(pose, dt=0.01, timeout=10)
+            self.assertEqual(e.exception.code, grpc.StatusCode.DEADLINE_EXCEEDED)
+            self.assertIn("session_timeout", str(e.exception))
 
     def test_a_planned_path_is_safe(self):
         start = self.c.fk("iiwa14", self.q0).pose

@@ -58,6 +58,12 @@ class Solution:
         return self.outcome == "ok"
 
     @property
+    def moves(self):
+        """Whether `q` is a new configuration to command: `ok`, or `tracking` (exact, safe and
+        within every limit, part of the way to the target). Otherwise hold `q`."""
+        return self.outcome in ("ok", "tracking")
+
+    @property
     def min_clearance(self):
         """The smallest link-obstacle clearance (metres), None without obstacles."""
         d = self.diagnostics
@@ -237,14 +243,23 @@ class Client:
 
     # Teleoperation -------------------------------------------------------------------------
 
-    def teleop(self, robot, world="", seed=None, **options):
+    def teleop(self, robot, world="", seed=None, session_timeout=None, take_over=False, **options):
         """Opens a Teleoperate session (see `Teleop`). `seed` is the robot's current joints:
-        give it for a real robot, so the session starts where the robot is."""
+        give it for a real robot, so the session starts where the robot is. `session_timeout`
+        (seconds, 0.01-60; default the server's, 10 s) is the command watchdog: a session that
+        sends nothing for that long is ended by the server (the robot holds its last commanded
+        configuration), so a client that pauses longer must raise it. `take_over` takes the
+        command lease of an exclusive robot from the session holding it."""
         from ._teleop import Teleop
 
         start = pb.SessionStart(
-            robot=robot, world=world, seed=[] if seed is None else [float(x) for x in seed]
+            robot=robot,
+            world=world,
+            seed=[] if seed is None else [float(x) for x in seed],
+            take_over=take_over,
         )
+        if session_timeout is not None:
+            start.session_timeout = float(session_timeout)
         o = _options(**options)
         if o is not None:
             start.options.CopyFrom(o)
