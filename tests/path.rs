@@ -1,4 +1,4 @@
-//! Whole-path planning (`plan_path`, DESIGN §3 "Paths"): every `Ok` waypoint passes the same
+//! Whole-path planning (`plan_path`): every `Ok` waypoint passes the same
 //! independent check as the online resolver's answers (planes, balls and boxes), consecutive
 //! `Ok` waypoints respect the α rate on the continuous elbow coordinate, the elbow displacement
 //! the wrist motion allows and every joint's speed limit (`util::continuity`), and the plan is

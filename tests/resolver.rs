@@ -1,6 +1,5 @@
-//! The online resolver's safety and continuity properties (DESIGN §3 "Choosing the arc", "The
-//! QP"), each checked independently of the resolver's own code paths (see
-//! `util::check_safe`): nothing labelled `Ok` is unsafe; steps are rate limited and keep their
+//! The online resolver's safety and continuity properties, each checked independently of the
+//! resolver's own code paths (see `util::check_safe`): nothing labelled `Ok` is unsafe; steps are rate limited and keep their
 //! branch; world changes are followed; every outcome is reachable and honest.
 
 use std::collections::BTreeMap;
@@ -440,7 +439,7 @@ fn smooth_paths_are_continuous_without_obstacles() {
 /// paper arm, no world, the wrist moving at 0.1 m/s 2 cm beside the line above the shoulder.
 ///
 /// The rate limit is on the elbow's motion about the S–W axis: `|α − α_c| ≤ alpha_rate·dt`
-/// with α_c the previous elbow projected onto the new circle (DESIGN §3), not on the α_E
+/// with α_c the previous elbow projected onto the new circle, not on the α_E
 /// coordinate, which also turns with the reference frame when the wrist moves near its
 /// singular line. (Found by this test as first written; the settings' docs now say so.)
 #[test]

@@ -285,7 +285,7 @@ fn every_moving_reply_is_exact_safe_and_within_every_limit() {
 }
 
 /// Contract 2. A target that jumps and then stands still (0.3 rad in every joint, or 3 cm at
-/// the flange as the issue measured) is reached exactly again in free space, every reply on
+/// the flange as a user measured) is reached exactly again in free space, every reply on
 /// the way is checked, and no reply increases the position or the orientation error.
 #[test]
 fn a_standing_target_is_reached_without_ever_moving_away() {

@@ -1,5 +1,5 @@
 //! The elbow circle of a pose and the elbow angle of a configuration (paper §III.C, eqs. 3–8,
-//! corrected as in DESIGN §2).
+//! with the paper's slips corrected; checked by FK round trips).
 //!
 //! With S the shoulder, W the wrist and `L = ‖W − S‖`: `z_E = (W − S)/L`,
 //! `cos β = (L² + d_se² − d_ew²)/(2 L d_se)`, centre `O = S + d_se cos β z_E` (the paper drops the

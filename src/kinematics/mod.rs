@@ -2,7 +2,7 @@
 //!
 //! - [`forward`]: the DH chain, the points S (shoulder), E (elbow), W (wrist), the flange and tool.
 //! - [`elbow`]: the elbow circle of a pose and the elbow angle `α_E` of a configuration
-//!   (paper eqs. 3–8, corrected as in DESIGN §2).
+//!   (paper eqs. 3–8, its slips corrected).
 //! - [`inverse`]: closed-form IK at `(pose, α_E)` on all eight branches.
 //! - [`jacobian`]: the augmented Jacobian `[J_ee; J_α]` of the paper's eq. 19.
 //!

@@ -1,4 +1,4 @@
-//! The per-cycle elbow QP (DESIGN.md §3, "The QP"): the problem as plain data, a workspace set
+//! The per-cycle elbow QP: the problem as plain data, a workspace set
 //! up once per session and updated in place, and a one-shot solve for comparisons. The model
 //! is in the [module docs](super).
 

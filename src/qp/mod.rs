@@ -1,7 +1,7 @@
 //! The only module that imports clarabel: the elbow-angle QPs.
 //!
 //! Two convex quadratic programmes pick the elbow (arm) angle α_E of a 7-DOF SRS arm
-//! (DESIGN.md §3, "The QP" and "Paths"). Both are solved by Clarabel's interior-point method;
+//! (online, and over a whole path). Both are solved by Clarabel's interior-point method;
 //! callers only ever see the plain-data problems, settings, outcomes and errors defined here.
 //!
 //! The per-cycle QP first tries a closed-form candidate ([`QpSettings::certify_first`], on by

@@ -1,4 +1,4 @@
-//! The path QP (DESIGN.md §3, "Paths"): one sparse QP over the elbow angles of every waypoint,
+//! The path QP: one sparse QP over the elbow angles of every waypoint,
 //! assembled directly in CSC form. The model is in the [module docs](super).
 
 use clarabel::algebra::CscMatrix;

@@ -1,4 +1,4 @@
-//! Closed sets of arcs on the circle S¹ of elbow angles (DESIGN §3, "Arc sets").
+//! Closed sets of arcs on the circle S¹ of elbow angles.
 //!
 //! Every safety constraint of the resolver (planes, joint limits, clearance) is a set of elbow
 //! angles `α_E` (radians); combining constraints is set algebra on the circle. An [`ArcSet`] is

@@ -1,4 +1,4 @@
-//! The continuous elbow coordinate between consecutive poses (DESIGN §3 "Paths").
+//! The continuous elbow coordinate between consecutive poses.
 //!
 //! α_E is measured from the reference direction x_E of each pose's elbow circle. x_E turns with
 //! the wrist, and turns by up to π within one step where the wrist passes the reference's

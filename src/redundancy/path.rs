@@ -1,4 +1,4 @@
-//! Whole-path planning (DESIGN §3 "Paths"): for a sequence of poses, the safe set per waypoint,
+//! Whole-path planning: for a sequence of poses, the safe set per waypoint,
 //! a dynamic programme over sampled elbow angles for one feasible corridor, one sparse Clarabel
 //! QP over every `α_k` (first and second differences), then IK and the same independent check as
 //! the online resolver, waypoint by waypoint, and against the previous waypoint.

@@ -1,5 +1,5 @@
 //! Safe-side planes and the elbow arcs that keep the arm on their safe side (paper §III.D,
-//! corrected as in DESIGN §3).
+//! with its slips corrected; the tests check every formula against dense sampling).
 //!
 //! A [`Plane`] is the half-space `n·x + d ≥ 0` (safe side), base frame, metres, with `n` unit.
 //! On the elbow circle `E(α) = O + R(cos α x_E + sin α y_E)` the clearance condition
@@ -162,7 +162,7 @@ impl Plane {
         Ok(plane)
     }
 
-    /// [`Plane::from_points`] with the base origin as the safe point (DESIGN §3's default:
+    /// [`Plane::from_points`] with the base origin as the safe point (the default:
     /// the side holding the robot base is safe).
     ///
     /// # Errors

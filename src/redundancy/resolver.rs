@@ -1,5 +1,4 @@
-//! The online resolver: one pose after another, with state (DESIGN §3 "Choosing the arc", "The
-//! QP").
+//! The online resolver: one pose after another, with state.
 //!
 //! Per step: the pose's elbow circle → the plane arcs (exact) ∩ the joint-limit arcs of the
 //! session's branch (exact) → the arc holding the continuity angle `α_c` (the previous elbow
@@ -139,7 +138,7 @@ impl Default for ResolverSettings {
             joint_limits: JointLimitSettings::default(),
             // The per-cycle QP is tiny and unit-scaled (radians, normalised margins, metres), and
             // its answer is re-checked exactly afterwards: 1e-7 tolerances without equilibration
-            // or refinement cut Clarabel's work roughly in half (STACK.md §5).
+            // or refinement cut Clarabel's work roughly in half (measured with the QP bench).
             qp: QpSettings {
                 solver: SolverSettings {
                     tol_gap_abs: 1e-7,

@@ -17,7 +17,7 @@ use crate::world::{
     EditError, Link, Obstacle, ObstacleShape, PlaneSpec, SceneError, World, WorldEdit,
 };
 
-/// How far a quaternion's norm may be from 1 before it is rejected (DESIGN.md §5).
+/// How far a quaternion's norm may be from 1 before it is rejected.
 pub const QUATERNION_TOL: Real = 1e-6;
 
 /// A finite scalar.

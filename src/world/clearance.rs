@@ -1,5 +1,5 @@
 //! Signed clearance between the arm's link capsules and the obstacles of a [`Scene`], and its
-//! derivative in the elbow angle α (DESIGN §3, "Clearance").
+//! derivative in the elbow angle α.
 //!
 //! **Links.** Three capsules in the world frame: the upper arm S–E (radius `upper_arm`), the
 //! forearm E–W (`forearm`) and the hand W–T, T the tool point (`hand`). A point of a link's core
@@ -23,8 +23,8 @@
 //! - point cloud (balls of radius ρ about points c_i): `min_i ‖p*_i − c_i‖ − ρ − r`, by the same
 //!   search over the cloud's box tree;
 //! - convex hull, and a cuboid or cylinder with the core touching or inside: parry3d-f64
-//!   `contact` (GJK, EPA when penetrating) between the obstacle — *first*, as STACK.md P7
-//!   requires — and the link's core segment, with the influence distance (plus r) as the
+//!   `contact` (GJK, EPA when penetrating) between the obstacle — *first*, as parry's
+//!   contact normals need — and the link's core segment, with the influence distance (plus r) as the
 //!   prediction distance.
 //!
 //! **Influence.** A pair is reported iff its clearance is ≤ the influence distance. Pairs whose
@@ -704,7 +704,8 @@ fn general_clearance(
     // short. sd(capsule) = sd(core) − r for any convex obstacle.
     let core = PSegment::new(to_parry_vector(&link.a), to_parry_vector(&link.b));
     let identity = PPose::IDENTITY;
-    // Obstacle first: point1/normal1 on the obstacle, point2 on the link (STACK.md P7).
+    // Obstacle first: point1/normal1 on the obstacle, point2 on the link (parry reports the
+    // first shape's normal).
     match query::contact(
         pose,
         shape.as_ref(),
@@ -849,7 +850,7 @@ mod tests {
             let p = single(&scene, c);
             assert_close(p.value, want, EXACT_TOL, "half-space");
             assert!((p.normal - n_world).norm() < EXACT_TOL);
-            // parry with the half-space first (STACK.md P7 workaround) agrees, sign included.
+            // parry with the half-space first (obstacle first) agrees, sign included.
             let hs = PHalfSpace::new(to_parry_vector(&Vec3::z()));
             let pc = PCapsule::new(to_parry_vector(&a), to_parry_vector(&b), r);
             let got = query::contact(&ppose(&pose), &hs, &PPose::IDENTITY, &pc, 10.0)
