@@ -845,6 +845,28 @@ fn impossible_joint_limits_are_joint_limits() {
     assert_eq!(sol.q, Some(q0));
 }
 
+/// SOLVER_FAILED: a QP solver that cannot converge (one interior-point iteration, no closed-form
+/// certificate) is reported as such and the last safe configuration held, never hidden; with
+/// tracking off, the step's own outcome is what the reply says.
+#[test]
+fn a_solver_that_cannot_converge_is_solver_failed_and_holds() {
+    let iiwa = preset("iiwa14").unwrap();
+    let q0 = JointVector::from([0.2, 0.5, -0.3, 1.0, 0.4, -0.7, 0.1]);
+    let pose = forward_kinematics(&iiwa, &q0);
+    let mut settings = ResolverSettings::default();
+    settings.qp.certify_first = false;
+    settings.qp.solver.max_iter = 1;
+    settings.tracking_iterations = 0;
+    let world = World::new();
+    let mut r = Resolver::new(&iiwa, settings).unwrap();
+    r.seed(&q0, world.version());
+    let mut target = pose;
+    target.translation.vector.z -= 0.001;
+    let sol = r.step(&world, &command(target, DT)).unwrap();
+    assert_eq!(sol.outcome, Outcome::SolverFailed);
+    assert_eq!(sol.q, Some(q0), "the last safe configuration is held");
+}
+
 /// Test 4d. Non-finite poses, `dt ≤ 0` or non-finite, and a non-finite preferred angle are
 /// errors, not outcomes, and leave the state untouched.
 #[test]
