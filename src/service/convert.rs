@@ -39,15 +39,6 @@ pub fn vec3(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
     vec3_named(|| field.to_owned(), v)
 }
 
-/// `s` cut to 64 characters (with "…") for echoing a request's string into a message.
-pub fn shorten(s: &str) -> std::borrow::Cow<'_, str> {
-    const MAX: usize = 64;
-    match s.char_indices().nth(MAX) {
-        None => s.into(),
-        Some((i, _)) => format!("{}…", &s[..i]).into(),
-    }
-}
-
 /// [`vec3`] for a part that may be left out, meaning zero (a twist's `linear` or `angular`).
 pub fn vec3_or_zero(field: &str, v: Option<&pb::Vec3>) -> Result<Vec3, Error> {
     match v {

@@ -294,8 +294,8 @@ impl State {
             target: "audit",
             token = %d.principal,
             permission = %d.permission,
-            robot = %d.robot,
-            world = d.world.as_deref().unwrap_or(""),
+            robot = %error::echo(&d.robot),
+            world = %error::echo(d.world.as_deref().unwrap_or("")),
             "access refused"
         );
         Error::PermissionDenied(d)

@@ -471,8 +471,8 @@ fn world_deleted(world: &str, seq: u64, version: u64) -> pb::TeleopResponse {
                 ..Default::default()
             }),
             error: format!(
-                "world {:?} was deleted; put it again to go on",
-                cv::shorten(world)
+                "world {} was deleted; put it again to go on",
+                super::error::echo(world)
             ),
             base_from_flange: None,
         })),
