@@ -124,6 +124,15 @@ fn step_bench(
         "{name}: the sheet is not 5–20 cm from the arm ({lo} .. {hi})"
     );
     let mut r = Resolver::new(arm, ResolverSettings::default()).expect("iiwa14 is valid");
+    // The whole path once, untimed (also under `cargo test --benches`, where criterion runs the
+    // timed routine only once): every step of it is exact.
+    for (k, (_, pose)) in path.iter().enumerate().skip(1) {
+        let sol = r
+            .step(world, &Command::new(*pose, dt))
+            .expect("a valid command");
+        assert_eq!(sol.outcome, Outcome::Ok, "{name}: step {k} of the path");
+    }
+    r.set_state(None);
     let (mut k, mut ok, mut total) = (0usize, 0usize, 0usize);
     c.bench_function(name, |b| {
         b.iter(|| {
@@ -140,6 +149,10 @@ fn step_bench(
         })
     });
     eprintln!("{name}: {ok} of {total} steps Ok");
+    assert!(
+        total > 0 && ok == total,
+        "{name}: only {ok} of {total} steps Ok"
+    );
 }
 
 fn meshes(c: &mut Criterion) {

@@ -206,7 +206,8 @@ fn mean(v: &[Real]) -> Real {
     v.iter().sum::<Real>() / v.len().max(1) as Real
 }
 
-fn print(name: &str, f: &mut Family) {
+/// Prints the family's row and returns its violations (every kind).
+fn print(name: &str, f: &mut Family) -> usize {
     println!(
         "| {name} | {:.1} % | {:.1} / {:.1} | {:.1} / {:.1} | {} | {} | {} | {:.1} / {:.1} | {} / {} / {} / {} |",
         100.0 * f.exact as Real / f.steps as Real,
@@ -232,6 +233,7 @@ fn print(name: &str, f: &mut Family) {
         f.v_rate,
         f.v_clear,
     );
+    f.v_limits + f.v_speed + f.v_rate + f.v_clear
 }
 
 /// 16 balls 3–12 cm (surface to link surface) from the links of configurations along a
@@ -297,6 +299,11 @@ fn balls_along(arm: &ArmModel, s: &Scenario, rng: &mut StdRng) -> World {
 }
 
 fn main() {
+    // `cargo bench` passes `--bench`; `cargo test --benches` does not, and then every family
+    // runs a fifth of its scenarios: a quick check that the bench and its assertion still hold.
+    let quick = !std::env::args().skip(1).any(|a| a == "--bench");
+    let (runs_a, runs) = if quick { (4, 2) } else { (20, 10) };
+    let mut violations = 0;
     let arm = preset("iiwa14").unwrap();
     let mut rng = StdRng::seed_from_u64(2026);
     println!(
@@ -307,7 +314,7 @@ fn main() {
     // (a) a 3 cm step, then standing still.
     let mut fam = Family::default();
     let mut n = 0;
-    while n < 20 {
+    while n < runs_a {
         let q0 = regular_q(&arm, &mut rng);
         let mut target = forward_kinematics(&arm, &q0);
         let d = Vec3::from_fn(|_, _| rng.random_range(-1.0..1.0)).normalize() * 0.03;
@@ -324,13 +331,13 @@ fn main() {
         run(&arm, &s, &mut fam);
         n += 1;
     }
-    print("(a) 3 cm step, then held", &mut fam);
+    violations += print("(a) 3 cm step, then held", &mut fam);
 
     // (b) random smooth paths at 1×, 2.5×, 5× a comfortable 0.2 m/s.
     let mut with_balls = Vec::new();
     for (factor, label) in [(1.0, "1×"), (2.5, "2.5×"), (5.0, "5×")] {
         let mut fam = Family::default();
-        for _ in 0..10 {
+        for _ in 0..runs {
             let q0 = regular_q(&arm, &mut rng);
             let mut targets =
                 wave_path(&forward_kinematics(&arm, &q0), 0.2 * factor, 2000, &mut rng);
@@ -347,7 +354,7 @@ fn main() {
                 with_balls.push(s);
             }
         }
-        print(&format!("(b) smooth paths {label}, free space"), &mut fam);
+        violations += print(&format!("(b) smooth paths {label}, free space"), &mut fam);
     }
 
     // (c) the 2.5× paths with 16 balls near the links.
@@ -357,12 +364,12 @@ fn main() {
         s.worlds = vec![w];
         run(&arm, s, &mut fam);
     }
-    print("(c) smooth paths 2.5×, 16 balls 3–12 cm", &mut fam);
+    violations += print("(c) smooth paths 2.5×, 16 balls 3–12 cm", &mut fam);
 
     // (d) out of reach for a stretch: the flange pushed radially 0.2 m past the reach.
     let mut fam = Family::default();
     let mut n = 0;
-    while n < 10 {
+    while n < runs {
         let q0 = regular_q(&arm, &mut rng);
         let start = forward_kinematics(&arm, &q0);
         let sh = arm.shoulder();
@@ -390,12 +397,12 @@ fn main() {
         run(&arm, &s, &mut fam);
         n += 1;
     }
-    print("(d) 0.2 m out of reach and back", &mut fam);
+    violations += print("(d) 0.2 m out of reach and back", &mut fam);
 
     // (e) a wall closing in on the elbow at 0.25 m/s while the flange stands still.
     let mut fam = Family::default();
     let mut n = 0;
-    while n < 10 {
+    while n < runs {
         let q0 = regular_q(&arm, &mut rng);
         let pose = forward_kinematics(&arm, &q0);
         let c = elbowroom::kinematics::IkTarget::new(&arm, &pose)
@@ -432,5 +439,8 @@ fn main() {
         run(&arm, &s, &mut fam);
         n += 1;
     }
-    print("(e) a wall closing on the elbow at 0.25 m/s", &mut fam);
+    violations += print("(e) a wall closing on the elbow at 0.25 m/s", &mut fam);
+    // Every commanded configuration is re-checked independently: the resolver's guarantees
+    // hold in every family, whatever its recovery figures.
+    assert_eq!(violations, 0, "commanded configurations violated a limit");
 }

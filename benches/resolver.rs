@@ -109,6 +109,17 @@ fn resolver(c: &mut Criterion) {
     for count in [0usize, 16, 64] {
         let world = world_with(count, &mut rng);
         let mut r = Resolver::new(&arm, ResolverSettings::default()).unwrap();
+        // The whole path once, untimed (also under `cargo test --benches`, where criterion runs
+        // the timed routine only once): every step of it is exact.
+        for (k, pose) in path.iter().enumerate().skip(1) {
+            let sol = r.step(&world, &Command::new(*pose, dt)).unwrap();
+            assert_eq!(
+                sol.outcome,
+                elbowroom::redundancy::Outcome::Ok,
+                "step_{count}_obstacles: step {k} of the path"
+            );
+        }
+        r.set_state(None);
         let mut k = 0;
         let mut ok = 0usize;
         let mut total = 0usize;
@@ -135,6 +146,12 @@ fn resolver(c: &mut Criterion) {
             })
         });
         eprintln!("step_{count}_obstacles: {ok} of {total} steps Ok");
+        // The README's step figures are for a path on which every step is exact: a step that
+        // was not would time a different code path.
+        assert!(
+            total > 0 && ok == total,
+            "step_{count}_obstacles: only {ok} of {total} steps Ok"
+        );
     }
 
     let world = world_with(0, &mut rng);

@@ -335,6 +335,38 @@ fn demo_writes_its_files_and_summary() {
     }
     let svg = std::fs::read_to_string(dir.join("paper.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("Elbow angle"));
+    // The summary the README shows under its first command is what the demo prints, line by
+    // line (a `  ...` line skips what the README leaves out), counts of each outcome included.
+    let readme = include_str!("../README.md");
+    let block = readme
+        .split("## First command to try")
+        .nth(1)
+        .and_then(|s| s.split("```text\n").nth(1))
+        .and_then(|b| b.split("\n```").next())
+        .expect("the README shows the demo's summary");
+    // Printed as the README's `--out out` would print it.
+    let out = out.replace(&format!("{}/", dir.display()), "out/");
+    let mut printed = out.lines();
+    let mut skipping = false;
+    for want in block.lines() {
+        if want.trim() == "..." {
+            skipping = true;
+            continue;
+        }
+        loop {
+            let got = printed
+                .next()
+                .unwrap_or_else(|| panic!("the demo printed no line\n{want}\n{out}"));
+            if got == want {
+                skipping = false;
+                break;
+            }
+            assert!(
+                skipping,
+                "the demo printed\n{got}\nthe README shows\n{want}"
+            );
+        }
+    }
 }
 
 /// The README's worked example is what the tool prints: each `$ ` command of the section's code

@@ -189,6 +189,9 @@ fn nothing_labelled_ok_is_unsafe() {
     let mut rng = Rng::new(0x5AFE_0001);
     let mut counts: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut failures = Vec::new();
+    // Moving answers whose QP choice failed the exact clearance check and came from the
+    // sampled search instead: they pass the same independent check as every other.
+    let mut from_search = 0usize;
     for case in 0..scenes {
         let model = &arms[rng.below(arms.len())];
         let q0 = random_q(model, &mut rng, 0.05);
@@ -226,6 +229,7 @@ fn nothing_labelled_ok_is_unsafe() {
                 failures.push(format!("case {case}: world_version"));
             }
             if moves(&sol) {
+                from_search += usize::from(sol.diagnostics.used_fallback);
                 let at = reached(&sol, &pose);
                 if let Err(e) = check_ok(model, &world, &settings, &at, &sol) {
                     failures.push(format!("case {case} step {k} ({}): {e}", model.name()));
@@ -244,7 +248,7 @@ fn nothing_labelled_ok_is_unsafe() {
             }
         }
     }
-    eprintln!("outcomes over {scenes} scenes: {counts:?}");
+    eprintln!("outcomes over {scenes} scenes: {counts:?}; {from_search} from the sampled search");
     assert!(
         failures.is_empty(),
         "{} failures, first: {:#?}",
@@ -259,6 +263,11 @@ fn nothing_labelled_ok_is_unsafe() {
     assert!(
         counts.len() >= 4,
         "fewer than three kinds of refusal: {counts:?}"
+    );
+    assert!(
+        from_search > 0,
+        "no answer came from the sampled search, so its replacement of a wrong linearisation \
+         went unchecked"
     );
 }
 
@@ -965,7 +974,87 @@ fn paper_demo_rows_are_safe_and_exact() {
         if amplitude == 1.0 {
             assert_eq!(report.not_ok, 0, "the 1 mm demo left Ok");
         }
+        // The elbow rides along a plane at exactly the required distance (link radius plus
+        // safety), recomputed here from each row's joints.
+        let riding = report
+            .rows
+            .iter()
+            .filter(|r| r.outcome == Outcome::Ok)
+            .filter(|r| {
+                let e = world_points(&model, &r.q)[1];
+                let d = planes
+                    .iter()
+                    .map(|p| plane_distance(p, &e))
+                    .fold(Real::INFINITY, Real::min);
+                (d - report.required_distance).abs() <= 1e-9
+            })
+            .count();
+        assert!(
+            riding >= 10,
+            "{amplitude} mm: the elbow is at the required distance on only {riding} rows"
+        );
+        if amplitude == 100.0 {
+            check_demo_refusals(&model, &planes, &report);
+        }
     }
+}
+
+/// A plane's signed distance from its normal and offset, computed here.
+fn plane_distance(p: &Plane, x: &Vec3) -> Real {
+    (p.normal().dot(x) + p.offset()) / p.normal().norm()
+}
+
+/// The 100 mm demo's held rows are what they say, by geometry computed in the test from the
+/// commanded pose alone: `unreachable` rows have the wrist centre beyond the arm's reach from the
+/// shoulder, `wrist_unsafe` rows have it (or the flange) closer to a plane than the required
+/// distance while in reach, and the wrist and flange of every `ok` row are clear.
+fn check_demo_refusals(model: &ArmModel, planes: &[Plane], report: &elbowroom::demo::DemoReport) {
+    use elbowroom::demo::paper_pose;
+    let spec = model.spec();
+    let dh = &spec.dh;
+    // The paper arm's geometry as plain numbers: axes 1–3 meet at (0, 0, d1), axes 5–7 at
+    // d7 behind the flange along its z axis, links d3 and d5 between them.
+    assert!(dh[0].a == 0.0 && dh[5].a == 0.0 && dh[5].d == 0.0 && dh[6].a == 0.0);
+    assert_eq!(spec.world_from_base, Pose::identity());
+    let shoulder = Vec3::new(0.0, 0.0, dh[0].d);
+    let (l1, l2) = (dh[2].d.abs(), dh[4].d.abs());
+    let need = report.required_distance;
+    let (mut unreachable, mut wrist_unsafe) = (0, 0);
+    for row in &report.rows {
+        let pose = paper_pose(row.t, report.amplitude_mm);
+        let flange = pose.translation.vector;
+        let wrist = flange - pose.rotation * Vec3::new(0.0, 0.0, dh[6].d);
+        let reach = (wrist - shoulder).norm();
+        let in_reach = reach <= l1 + l2 && reach >= (l1 - l2).abs();
+        let clear = |x: &Vec3| {
+            planes
+                .iter()
+                .map(|p| plane_distance(p, x))
+                .fold(Real::INFINITY, Real::min)
+        };
+        let fixed = clear(&wrist).min(clear(&flange));
+        match row.outcome {
+            Outcome::Unreachable => {
+                unreachable += 1;
+                assert!(!in_reach, "t = {}: unreachable at reach {reach}", row.t);
+            }
+            Outcome::WristUnsafe => {
+                wrist_unsafe += 1;
+                assert!(in_reach, "t = {}: wrist_unsafe out of reach", row.t);
+                assert!(fixed < need, "t = {}: wrist_unsafe at {fixed} m", row.t);
+            }
+            Outcome::Ok => assert!(
+                in_reach && fixed >= need - TOL,
+                "t = {}: ok with the wrist {fixed} m from a plane at reach {reach}",
+                row.t
+            ),
+            _ => {}
+        }
+    }
+    assert!(
+        unreachable > 0 && wrist_unsafe > 0,
+        "the 100 mm demo has no held stretch: {unreachable} unreachable, {wrist_unsafe} wrist_unsafe"
+    );
 }
 
 /// The closed-form QP candidate (`QpSettings::certify_first`) changes no answer: along random
@@ -1011,4 +1100,132 @@ fn certified_qp_answers_match_clarabel_along_paths() {
     eprintln!("{certified} of {solves} QP solves certified, {compared} angles compared");
     assert!(compared > 200, "{compared}");
     assert!(2 * certified > solves, "{certified} of {solves}");
+}
+
+/// A session without state starts at the safe elbow angle whose smallest joint margin (capped at
+/// `margin_cap`, in half-ranges) is the largest over all eight branches. The start's margin,
+/// recomputed here from its joints, is compared with a dense scan of every branch in the test
+/// (each scanned configuration checked independently): it is at least the least margin within
+/// half the start grid's step of the scan's best angle, less the tie-break's weight.
+#[test]
+fn a_session_without_state_starts_where_the_joint_margin_is_largest_over_all_branches() {
+    use elbowroom::redundancy::resolver::START_SAMPLE_STEP;
+    let arms = test_arms();
+    let settings = ResolverSettings::default();
+    let cap = settings.margin_cap;
+    let margin = |model: &ArmModel, q_dh: &JointVector| -> Real {
+        let q = model.joint_map().from_dh(q_dh);
+        (0..7)
+            .map(|j| {
+                let (lo, hi) = (model.lower()[j], model.upper()[j]);
+                if lo <= -PI && hi >= PI {
+                    Real::INFINITY
+                } else {
+                    (q[j] - lo).min(hi - q[j]) / ((hi - lo) / 2.0)
+                }
+            })
+            .fold(Real::INFINITY, Real::min)
+            .min(cap)
+    };
+    const N: usize = 1440;
+    let step = 2.0 * PI / N as Real;
+    let window = (0.5 * START_SAMPLE_STEP / step).ceil() as usize + 1;
+    let mut rng = Rng::new(0x57A2_7001);
+    let mut branches = std::collections::BTreeSet::new();
+    let (mut checked, mut away_from_pose_branch) = (0, 0);
+    let (mut unreachable_poses, mut no_safe, mut planes_total) = (0, 0, 0);
+    for p in 0..32 {
+        let model = &arms[p % arms.len()];
+        let q = random_q(model, &mut rng, 0.0);
+        let pose = forward_kinematics(model, &q);
+        // 1–2 planes near the arm, each kept only if q itself stays safe, so a safe start
+        // exists and the planes cut into the safe set of the other branches and angles.
+        let mut planes: Vec<Plane> = Vec::new();
+        let pts = world_points(model, &q);
+        let r_max = {
+            let r = model.link_radii();
+            r.upper_arm.max(r.forearm).max(r.hand)
+        };
+        for _ in 0..1 + rng.below(2) {
+            // A plane facing the arm from direction −n, 1–10 cm beyond what q needs.
+            let n = rng.direction();
+            let lo = pts.iter().map(|x| n.dot(x)).fold(Real::INFINITY, Real::min);
+            let gap = r_max + settings.safety_distance + rng.range(0.01, 0.1);
+            let mut with = planes.clone();
+            with.push(Plane::new(n, gap - lo).unwrap());
+            let w = World::from_parts(with.clone(), Vec::new()).unwrap();
+            if check_safe(model, &w, settings.safety_distance, &pose, &q).is_ok() {
+                planes = with;
+            }
+        }
+        planes_total += planes.len();
+        let world = World::from_parts(planes, Vec::new()).unwrap();
+        let Ok(target) = IkTarget::new(model, &pose) else {
+            unreachable_poses += 1;
+            continue;
+        };
+        // (margin, branch, sample) of every independently safe sample.
+        let mut scan: Vec<Vec<Option<Real>>> = Vec::new();
+        let mut best: Option<(Real, usize, usize)> = None;
+        for (bi, b) in Branch::ALL.iter().enumerate() {
+            let row: Vec<Option<Real>> = (0..N)
+                .map(|k| {
+                    let ik = target.solve_branch(model, k as Real * step, *b);
+                    check_safe(model, &world, settings.safety_distance, &pose, &ik.q)
+                        .ok()
+                        .map(|_| margin(model, &ik.q))
+                })
+                .collect();
+            for (k, m) in row.iter().enumerate() {
+                if let Some(m) = m
+                    && best.is_none_or(|x| *m > x.0)
+                {
+                    best = Some((*m, bi, k));
+                }
+            }
+            scan.push(row);
+        }
+        let mut r = Resolver::new(model, settings.clone()).unwrap();
+        let sol = r.step(&world, &command(pose, DT)).unwrap();
+        let Some((m_best, bi, k)) = best else {
+            assert!(
+                !moves(&sol),
+                "scene {p}: no safe sample, yet {:?}",
+                sol.outcome
+            );
+            no_safe += 1;
+            continue;
+        };
+        assert_eq!(sol.outcome, Outcome::Ok, "scene {p}: a safe start exists");
+        assert!(
+            sol.chose_start,
+            "scene {p}: the first reply says it chose its start"
+        );
+        let q_start = sol.q.unwrap();
+        check_safe(model, &world, settings.safety_distance, &pose, &q_start).unwrap();
+        let row = &scan[bi];
+        let floor = (0..=2 * window)
+            .filter_map(|i| row[(k + N + i - window) % N])
+            .fold(m_best, Real::min);
+        let m = margin(model, &q_start);
+        assert!(
+            m >= floor - 1e-3 * PI - 1e-9,
+            "scene {p} ({}): the start's margin {m} is below {floor} (best {m_best} on {:?})",
+            model.name(),
+            Branch::ALL[bi]
+        );
+        branches.insert(format!("{:?}", sol.branch.unwrap()));
+        let pose_branch = Some(Branch::of(&q));
+        away_from_pose_branch += usize::from(sol.branch != pose_branch);
+        checked += 1;
+    }
+    assert!(
+        checked >= 16 && planes_total >= 8,
+        "only {checked} scenes had a safe start ({unreachable_poses} unreachable, {no_safe} none \
+         safe) and {planes_total} planes"
+    );
+    assert!(
+        branches.len() >= 2 && away_from_pose_branch > 0,
+        "the starts did not range over the branches: {branches:?}"
+    );
 }

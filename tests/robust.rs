@@ -542,6 +542,64 @@ async fn drain_ends_sessions_and_calls_left_with_unavailable() {
     assert_eq!((service.sessions(), service.computations()), (0, 0));
 }
 
+/// The binary drains on SIGINT (Ctrl-C) as on SIGTERM: a session in flight is still answered
+/// during `[timeouts] drain`, then ends with UNAVAILABLE and a reason; new connections are
+/// refused, and the process exits 0.
+#[cfg(unix)]
+#[tokio::test]
+async fn sigint_answers_what_is_in_flight_then_ends_it_with_unavailable() {
+    let dir = std::env::temp_dir().join(format!("elbowroom-sigint-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("serve.toml");
+    std::fs::write(&cfg, "[timeouts]\ndrain = 1.5\n").unwrap();
+    let (mut child, addr) = crate::util::server::spawn_serve(&cfg);
+    let ch = Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let p0 = flange(&ch, "paper", &Q).await;
+    let mut s = Session::open(&ch, start("paper", "", &Q)).await.unwrap();
+    s.send(pose_cmd(1, p0, 0.01)).await;
+    assert_eq!(s.solution().await.seq, 1);
+    let sent = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    s.send(pose_cmd(2, p0, 0.01)).await;
+    assert_eq!(s.solution().await.seq, 2, "answered during the drain");
+    let refused = Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect_timeout(Duration::from_secs(2))
+        .connect()
+        .await;
+    assert!(
+        refused.is_err(),
+        "a new connection was accepted while draining"
+    );
+    let end = tokio::time::timeout(Duration::from_secs(10), s.rx.message())
+        .await
+        .expect("the stream ends after the drain")
+        .unwrap_err();
+    assert_eq!(end.code(), Code::Unavailable, "{}", end.message());
+    assert!(end.message().contains("shutting down"), "{}", end.message());
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > Duration::from_secs(10) {
+            let _ = child.kill();
+            panic!("server did not exit within 10 s of the drain");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert!(status.success(), "{status:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[tokio::test]
 async fn a_silent_session_ends_after_its_timeout_and_frees_its_slot() {
     let srv = server(
