@@ -12,6 +12,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         fds.encode_to_vec(),
     )?;
     tonic_prost_build::configure()
+        // Prost's codec, with large messages converted off the runtime's queue (see
+        // `src/service/codec.rs`).
+        .codec_path("crate::service::codec::Codec")
         .build_server(true)
         .build_client(true)
         .compile_fds(fds)?;

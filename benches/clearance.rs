@@ -1,4 +1,4 @@
-//! Clearance and α-slope of the three link capsules against scenes of 16 and 64 mixed
+//! Clearance and α-slope of the iiwa 14's three link capsules against scenes of 16 and 64 mixed
 //! obstacles, and the cost of one link–obstacle pair per shape kind.
 //!
 //! A seeded pool of 128 arm poses (elbow circle, α, tool point) is cycled; scenes are built
@@ -117,7 +117,7 @@ fn scene(model: &ArmModel, n: usize, rng: &mut Lcg) -> Scene {
 }
 
 fn bench(c: &mut Criterion) {
-    let model = preset("paper").expect("the paper preset exists");
+    let model = preset("iiwa14").expect("the iiwa14 preset exists");
     let mut rng = Lcg(42);
     let samples = pool(&model, &mut rng);
     for n in [16, 64] {

@@ -12,11 +12,6 @@
 //! The per-command path only touches handles taken when its session starts: a histogram
 //! observation and a counter increment, both atomic (no lock, no allocation).
 
-use std::pin::Pin;
-use std::sync::Arc;
-use std::task::{Context, Poll};
-use std::time::Instant;
-
 use prometheus::{
     Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, IntGaugeVec, Opts,
     Registry,
@@ -38,7 +33,7 @@ const RPC_BUCKETS: [f64; 14] = [
 #[derive(Debug, Clone)]
 pub(crate) struct Metrics {
     registry: Registry,
-    rpc_seconds: HistogramVec,
+    pub(super) rpc_seconds: HistogramVec,
     step_seconds: HistogramVec,
     outcomes: IntCounterVec,
     pub(crate) sessions: IntGauge,
@@ -156,129 +151,5 @@ impl SessionMetrics {
         if let Some(d) = step {
             self.step.observe(d.as_secs_f64());
         }
-    }
-}
-
-/// The tower layer that times every call into `rpc_seconds`.
-#[derive(Debug, Clone)]
-pub(crate) struct TimeCallsLayer(pub(crate) Arc<Metrics>);
-
-impl<S> tower::Layer<S> for TimeCallsLayer {
-    type Service = TimeCalls<S>;
-    fn layer(&self, inner: S) -> TimeCalls<S> {
-        TimeCalls {
-            inner,
-            metrics: self.0.clone(),
-        }
-    }
-}
-
-/// See [`TimeCallsLayer`].
-#[derive(Debug, Clone)]
-pub(crate) struct TimeCalls<S> {
-    inner: S,
-    metrics: Arc<Metrics>,
-}
-
-type Http<B> = tonic::codegen::http::Request<B>;
-type HttpResponse<B> = tonic::codegen::http::Response<B>;
-
-impl<S, B, R> tower::Service<Http<B>> for TimeCalls<S>
-where
-    S: tower::Service<Http<B>, Response = HttpResponse<R>>,
-    S::Future: Send + 'static,
-{
-    type Response = HttpResponse<Timed<R>>;
-    type Error = S::Error;
-    type Future =
-        Pin<Box<dyn std::future::Future<Output = Result<Self::Response, S::Error>> + Send>>;
-
-    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), S::Error>> {
-        self.inner.poll_ready(cx)
-    }
-
-    fn call(&mut self, req: Http<B>) -> Self::Future {
-        let began = Instant::now();
-        let method = req.uri().path().to_owned();
-        let metrics = self.metrics.clone();
-        let fut = self.inner.call(req);
-        Box::pin(async move {
-            let res = fut.await?;
-            // A trailers-only answer (an error before any message) carries its status here.
-            let code = res
-                .headers()
-                .get("grpc-status")
-                .and_then(|v| v.to_str().ok())
-                .map(str::to_owned);
-            Ok(res.map(|inner| Timed {
-                inner,
-                record: Some(Record {
-                    metrics,
-                    method,
-                    began,
-                    code,
-                }),
-            }))
-        })
-    }
-}
-
-#[derive(Debug)]
-struct Record {
-    metrics: Arc<Metrics>,
-    method: String,
-    began: Instant,
-    code: Option<String>,
-}
-
-/// A response body that records its call's duration when it ends (or is dropped).
-#[derive(Debug)]
-pub(crate) struct Timed<B> {
-    inner: B,
-    record: Option<Record>,
-}
-
-impl<B> Drop for Timed<B> {
-    fn drop(&mut self) {
-        if let Some(r) = self.record.take() {
-            // No status seen: the client went away before the call ended.
-            let code = r.code.as_deref().unwrap_or("cancelled");
-            let secs = r.began.elapsed().as_secs_f64();
-            r.metrics
-                .rpc_seconds
-                .with_label_values(&[r.method.as_str(), code])
-                .observe(secs);
-            // One line per call at debug level (`RUST_LOG=elbowroom=debug`); streams also log
-            // their session's start and end at info.
-            tracing::debug!(method = %r.method, code, secs, "call");
-        }
-    }
-}
-
-impl<B: http_body::Body + Unpin> http_body::Body for Timed<B> {
-    type Data = B::Data;
-    type Error = B::Error;
-
-    fn poll_frame(
-        mut self: Pin<&mut Self>,
-        cx: &mut Context<'_>,
-    ) -> Poll<Option<Result<http_body::Frame<B::Data>, B::Error>>> {
-        let polled = Pin::new(&mut self.inner).poll_frame(cx);
-        if let Poll::Ready(Some(Ok(frame))) = &polled
-            && let Some(t) = frame.trailers_ref()
-            && let Some(code) = t.get("grpc-status").and_then(|v| v.to_str().ok())
-            && let Some(r) = self.record.as_mut()
-        {
-            r.code = Some(code.to_owned());
-        }
-        polled
-    }
-
-    fn is_end_stream(&self) -> bool {
-        self.inner.is_end_stream()
-    }
-
-    fn size_hint(&self) -> http_body::SizeHint {
-        self.inner.size_hint()
     }
 }

@@ -13,6 +13,8 @@
 //! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
 //! serves it, so steps take no lock either.
 
+mod calls;
+mod codec;
 mod compute;
 pub mod config;
 mod conn;
@@ -826,8 +828,10 @@ impl Service {
             // connection window raises the budget to 16 MiB: ~100 000 buffered commands.
             .initial_connection_window_size(Some(CONNECTION_WINDOW))
             .layer(tower::util::MapResponseLayer::new(honest_refusals))
-            .layer(conn::TrackCallsLayer(registry.clone()))
-            .layer(metrics::TimeCallsLayer(self.state.metrics.clone()))
+            .layer(calls::CallLayer {
+                connections: registry.clone(),
+                metrics: self.state.metrics.clone(),
+            })
             .add_service(health)
             .add_optional_service(reflection_v1)
             .add_optional_service(reflection_v1alpha)

@@ -171,21 +171,10 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let (tx, rx) = mpsc::channel(64);
         let state = self.0.clone();
         let last_word = tx.clone();
-        let session = tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
-        // Should the session task panic (a bug: no request reaches a panic by design), its slot
-        // is freed as it unwinds and the stream ends with INTERNAL rather than a silent OK.
-        tokio::spawn(async move {
-            if let Err(e) = session.await
-                && e.is_panic()
-            {
-                tracing::error!("session task panicked");
-                let _ = last_word
-                    .send(Err(Status::internal(
-                        "internal error: the session failed; its last answer stands, start a new session",
-                    )))
-                    .await;
-            }
-        });
+        supervise(
+            tokio::spawn(run_session(state, start, inbound, tx, slot, peer)),
+            last_word,
+        );
         let mut response =
             Response::new(Box::pin(ReceiverStream::new(rx)) as Self::TeleoperateStream);
         response.metadata_mut().insert(
@@ -538,4 +527,72 @@ fn step(
         .map_err(|e| Error::invalid("command", e.to_string()))?;
     *target = Some(pose);
     Ok((s, pose))
+}
+
+/// Watches a session task: should it panic (a bug: no request reaches a panic by design), its
+/// slot and lease are freed as it unwinds, and the stream ends with INTERNAL after the answers
+/// already queued, rather than with a silent OK.
+fn supervise<T: Send + 'static>(
+    session: tokio::task::JoinHandle<()>,
+    last_word: mpsc::Sender<Result<T, Status>>,
+) {
+    tokio::spawn(async move {
+        if let Err(e) = session.await
+            && e.is_panic()
+        {
+            tracing::error!("session task panicked");
+            let _ = last_word
+                .send(Err(Status::internal(
+                    "internal error: the session failed; its last answer stands, start a new session",
+                )))
+                .await;
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::Catalogue;
+    use crate::service::{Service, ServiceConfig};
+
+    /// A session task that panics after answering once: the answer arrives, then INTERNAL, then
+    /// the stream ends, and the session's slot is free again.
+    #[tokio::test]
+    async fn a_panicking_session_ends_its_stream_with_internal_and_frees_its_slot() {
+        let service = Service::new(Catalogue::builtin(), ServiceConfig::default());
+        let slot = service.state.claim_session().unwrap();
+        assert_eq!(service.sessions(), 1);
+        let (tx, mut rx) = mpsc::channel::<Result<u32, Status>>(4);
+        let task = tokio::spawn({
+            let tx = tx.clone();
+            async move {
+                let _slot = slot;
+                tx.send(Ok(1)).await.unwrap();
+                panic!("a bug in a session task");
+            }
+        });
+        supervise(task, tx);
+        assert_eq!(rx.recv().await.unwrap().unwrap(), 1);
+        let end = rx.recv().await.unwrap().unwrap_err();
+        assert_eq!(end.code(), tonic::Code::Internal, "{}", end.message());
+        assert!(end.message().contains("start a new session"));
+        assert!(rx.recv().await.is_none(), "the stream ends after INTERNAL");
+        assert_eq!(service.sessions(), 0);
+    }
+
+    /// A session that ends normally gets no extra word: its stream just ends.
+    #[tokio::test]
+    async fn a_session_that_ends_normally_adds_nothing() {
+        let (tx, mut rx) = mpsc::channel::<Result<u32, Status>>(4);
+        let task = tokio::spawn({
+            let tx = tx.clone();
+            async move {
+                tx.send(Ok(7)).await.unwrap();
+            }
+        });
+        supervise(task, tx);
+        assert_eq!(rx.recv().await.unwrap().unwrap(), 7);
+        assert!(rx.recv().await.is_none());
+    }
 }
