@@ -13,4 +13,5 @@ pub mod robot;
 pub mod service;
 #[cfg(test)]
 mod testing;
+pub mod web;
 pub mod world;

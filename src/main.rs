@@ -80,6 +80,19 @@ enum Command {
     /// Load-test a server's Teleoperate stream: N streams at f Hz; RTT quantiles, throughput,
     /// missing and out-of-order replies.
     BenchClient(BenchArgs),
+    /// Write the live view as one self-contained HTML page that plays back `path`, `resolve` and
+    /// `demo` CSV files of the robot (in the world, if given) with a time slider, no server
+    /// needed.
+    View {
+        #[command(flatten)]
+        robot: RobotArgs,
+        /// World file (TOML, world frame) to draw.
+        #[arg(long)]
+        world: Option<PathBuf>,
+        /// The HTML file to write.
+        #[arg(long, default_value = "view.html")]
+        out: PathBuf,
+    },
     /// Reproduce an experiment: `paper` runs the paper's §IV simulation.
     Demo {
         /// Which demo (only `paper`).
@@ -134,6 +147,10 @@ struct ServeArgs {
     /// Serve Prometheus metrics on this address (`host:port`, `GET /metrics`); off by default.
     #[arg(long, value_name = "ADDR")]
     metrics_addr: Option<String>,
+    /// Serve the live view in a browser on this address (`host:port`; overrides the
+    /// configuration's `[web] addr`); off by default. Prints `web view on http://HOST:PORT/`.
+    #[arg(long, value_name = "ADDR")]
+    web_addr: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -298,6 +315,27 @@ fn run(args: Args) -> Result<(), String> {
             .map_err(|e| e.to_string())
         }
         Command::Serve(a) => serve(a),
+        Command::View { robot, world, out } => {
+            let cat = catalogue(robot.config.as_ref())?;
+            let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
+            let world = match &world {
+                Some(p) => {
+                    let f = load_world_file(p).map_err(|e| e.to_string())?;
+                    let name = p
+                        .file_stem()
+                        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+                    Some(elbowroom::web::scene::world_json(&name, &f.world))
+                }
+                None => None,
+            };
+            let page = elbowroom::web::page::offline_page(
+                &elbowroom::web::scene::robot_json(model),
+                world.as_ref(),
+            );
+            std::fs::write(&out, page).map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
         Command::BenchClient(a) => bench_client(a),
         Command::Demo { name: _, out } => {
             use std::io::Write as _;
@@ -429,17 +467,39 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         None => "worlds in memory only (--ephemeral)".to_owned(),
     };
     let metrics_addr = a.metrics_addr.clone();
+    let web_addr = a.web_addr.clone().or(file.web.addr.clone());
     let rt = runtime(a.workers)?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&addr)
             .await
             .map_err(|e| format!("bind {addr}: {e}"))?;
         let bound = listener.local_addr().map_err(|e| e.to_string())?;
+        let web = match &web_addr {
+            Some(w) => {
+                let l = tokio::net::TcpListener::bind(w)
+                    .await
+                    .map_err(|e| format!("bind --web-addr {w}: {e}"))?;
+                let at = l.local_addr().map_err(|e| e.to_string())?;
+                Some((l, at))
+            }
+            None => None,
+        };
         {
             use std::io::Write as _;
             let mut out = std::io::stdout().lock();
             writeln!(out, "listening on {bound}").map_err(|e| e.to_string())?;
+            if let Some((_, at)) = &web {
+                writeln!(out, "web view on http://{at}/").map_err(|e| e.to_string())?;
+            }
             out.flush().map_err(|e| e.to_string())?;
+        }
+        if let Some((l, at)) = web {
+            tracing::info!(%at, "live view on http://{at}/");
+            // Watching starts before the first session can: the gRPC server is not serving yet.
+            service.enable_web();
+            let s = service.clone();
+            // Ends with the process, after the gRPC server has drained.
+            tokio::spawn(async move { s.serve_web(l, std::future::pending()).await });
         }
         match &tls_files {
             Some((cert, key)) => tracing::info!(

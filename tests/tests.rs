@@ -19,6 +19,7 @@
 //! - `tracking`: the resolver's contract when the target runs ahead of the limits: every move
 //!   exact, safe and within every limit, tracking only toward the target, holds released, and
 //!   each refusal classified exactly.
+//! - `web`: the live view's JSON over HTTP: tokens and scopes, snapshots equal to the replies.
 
 mod util;
 
@@ -37,3 +38,4 @@ mod service;
 mod singularities;
 mod store;
 mod tracking;
+mod web;

@@ -50,6 +50,9 @@
 //! dir = "data"                    # default: the platform's local data directory
 //! # ephemeral = true              # memory only
 //!
+//! [web]                           # the live view in a browser; none: off
+//! addr = "127.0.0.1:8080"         # same tokens as gRPC, read-only (`use`)
+//!
 //! [tls]                           # both or neither; none: plaintext
 //! cert = "server.pem"             # PEM certificate chain, leaf first
 //! key = "server.key"              # PEM private key (PKCS#8, PKCS#1 or SEC1)
@@ -98,6 +101,17 @@ pub struct ServeFile {
     /// Where worlds are kept.
     #[serde(default)]
     pub store: StoreFile,
+    /// The live view.
+    #[serde(default)]
+    pub web: WebFile,
+}
+
+/// `[web]`: the live view in a browser.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WebFile {
+    /// Its listen address, `host:port` (port 0 picks a free one); none: no live view.
+    pub addr: Option<String>,
 }
 
 /// `[store]`: the world store.

@@ -6,6 +6,7 @@
 //! - [`error`]: the service [`Error`] and its one mapping onto [`tonic::Status`].
 //! - [`config`]: the `serve` TOML file; `compute`: the pool heavy requests run on.
 //! - `unary`: Robots, Kinematics, Redundancy and Worlds handlers; `teleop`: the bidi stream.
+//! - `web`: the live view's HTTP routes (`serve --web-addr`).
 //!
 //! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
 //! in an [`ArcSwap`]: readers (every step of every session) load the current snapshot without a
@@ -23,6 +24,7 @@ pub mod pb;
 pub mod store;
 mod teleop;
 mod unary;
+mod web;
 mod worlds;
 
 use std::future::Future;
@@ -246,6 +248,8 @@ pub(crate) struct State {
     connections: Arc<tokio::sync::Semaphore>,
     /// Prometheus series.
     pub(crate) metrics: Arc<metrics::Metrics>,
+    /// Sessions the live view may show (used once `serve_web` runs).
+    pub(crate) viewers: Arc<web::Viewers>,
 }
 
 impl State {
@@ -612,6 +616,7 @@ impl Service {
                 shutting_down: tokio::sync::watch::Sender::new(false),
                 compute,
                 metrics: Arc::new(metrics::Metrics::new()),
+                viewers: Arc::new(web::Viewers::default()),
                 drain: crate::cancel::Cancel::new(),
                 connections: Arc::new(tokio::sync::Semaphore::new(config.limits.max_connections)),
                 config,

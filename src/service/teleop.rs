@@ -26,6 +26,7 @@ use crate::kinematics::forward_kinematics;
 use crate::math::Pose;
 use crate::redundancy::{Command, Resolver, ResolverSettings};
 use crate::robot::CommandMode;
+use crate::web::live::{Frame, LiveOutcome};
 use crate::world::World;
 
 /// The Teleop service.
@@ -250,6 +251,12 @@ async fn run_session(
     );
     let mut lease = start.lease.take();
     let metrics = state.metrics.session(&start.robot);
+    // The live view's cell, when a web endpoint is served; `frame` is the last one published.
+    let watch = state
+        .viewers
+        .watch(start.id, &start.robot, &start.world_name, &start.world);
+    let mut frame = Frame::default();
+    let mut replies = 0u64;
     let mut taken_by: Option<Holder> = None;
     let (mut commands, mut invalid) = (0u64, 0u64);
     let mut stop = state.shutting_down.subscribe();
@@ -321,9 +328,20 @@ async fn run_session(
         let reply = match msg.msg {
             Some(pb::teleop_request::Msg::Command(c)) => {
                 commands += 1;
+                replies += 1;
                 let world = start.world.load();
                 if start.world.is_deleted() {
                     metrics.reply(pb::Outcome::WorldDeleted as i32, None);
+                    if let Some(w) = &watch {
+                        frame = frame.unresolved(
+                            LiveOutcome::WorldDeleted,
+                            c.seq,
+                            replies,
+                            state.viewers.time(Instant::now()),
+                            world.version(),
+                        );
+                        w.view().publish(&frame);
+                    }
                     let reply = world_deleted(&start.world_name, c.seq, world.version());
                     if tx.send(Ok(reply)).await.is_err() {
                         break "client gone";
@@ -337,6 +355,11 @@ async fn run_session(
                     Ok((s, pose)) => {
                         let solution = cv::solution_out(model, &s);
                         metrics.reply(solution.outcome, Some(took));
+                        if let Some(w) = &watch {
+                            let t = state.viewers.time(began);
+                            frame = Frame::resolved(model, &s, c.seq, replies, t);
+                            w.view().publish(&frame);
+                        }
                         pb::TeleopSolution {
                             seq: c.seq,
                             solution: Some(solution),
@@ -347,6 +370,17 @@ async fn run_session(
                     Err(e) => {
                         invalid += 1;
                         metrics.reply(pb::Outcome::InvalidCommand as i32, None);
+                        if let Some(w) = &watch {
+                            let t = state.viewers.time(began);
+                            frame = frame.unresolved(
+                                LiveOutcome::InvalidCommand,
+                                c.seq,
+                                replies,
+                                t,
+                                world.version(),
+                            );
+                            w.view().publish(&frame);
+                        }
                         pb::TeleopSolution {
                             seq: c.seq,
                             solution: Some(pb::Solution {
@@ -422,6 +456,7 @@ async fn run_session(
         }
     };
     drop(lease);
+    drop(watch);
     // The slot is free before the last word: a client that reads nothing cannot hold it.
     drop(slot);
     let last_word = match end_reason {
