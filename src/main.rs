@@ -213,6 +213,18 @@ struct BenchArgs {
     /// after it the work stopped).
     #[arg(long, requires = "background")]
     background_deadline_ms: Option<u64>,
+    /// Live-view viewers while the streams run, each polling `/api/live` of --web-addr at
+    /// 30 Hz as an open page does.
+    #[arg(
+        long,
+        default_value_t = 0,
+        conflicts_with = "unary",
+        requires = "web_addr"
+    )]
+    viewers: usize,
+    /// With --viewers: the server's live-view address (`serve --web-addr`), `host:port`.
+    #[arg(long)]
+    web_addr: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -578,6 +590,7 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
                 .background_deadline_ms
                 .map(std::time::Duration::from_millis),
         }),
+        viewers: (a.viewers > 0).then(|| (a.viewers, a.web_addr.clone().unwrap_or_default())),
     };
     let rt = runtime(a.workers)?;
     if a.unary {

@@ -623,6 +623,7 @@ async fn the_background_scenario_runs_heavy_calls_beside_the_streams() {
             hull_points: 200,
             deadline: None,
         }),
+        viewers: None,
     };
     let r = run_bench(&settings).await.unwrap();
     assert_eq!((r.missing, r.out_of_order), (0, 0), "{}", r.summary());

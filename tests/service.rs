@@ -964,6 +964,7 @@ fn bench_settings(endpoint: String) -> BenchSettings {
         period: 2.0,
         token: None,
         background: None,
+        viewers: None,
     }
 }
 

@@ -431,3 +431,41 @@ async fn tokens_are_checked_and_scope_what_is_shown() {
     );
     srv.stop().await;
 }
+
+/// The load generator's viewers poll the live view while its streams run, and every reply
+/// still arrives in order.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bench_client_viewers_poll_beside_the_streams() {
+    use elbowroom::bench_client::{BenchSettings, run_bench};
+    let (srv, web) = serve(ServiceConfig::default()).await;
+    let report = run_bench(&BenchSettings {
+        endpoint: format!("http://{}", srv.addr),
+        robot: "paper".into(),
+        seed: Q.to_vec(),
+        streams: 2,
+        connections: 2,
+        tls_ca_pem: None,
+        tls_domain: None,
+        rate: 100.0,
+        seconds: 0.5,
+        radius: 0.02,
+        period: 2.0,
+        token: None,
+        background: None,
+        viewers: Some((2, web.to_string())),
+    })
+    .await
+    .unwrap();
+    assert_eq!(
+        (report.missing, report.out_of_order),
+        (0, 0),
+        "{}",
+        report.summary()
+    );
+    let (n, v) = report.viewers.as_ref().unwrap();
+    assert_eq!(*n, 2);
+    assert!(v.polls >= 2, "{}", report.summary());
+    assert_eq!(v.failed, 0, "{}", report.summary());
+    assert!(v.bytes > 0);
+    srv.stop().await;
+}

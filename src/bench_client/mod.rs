@@ -18,6 +18,7 @@ use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use crate::service::pb;
 
 pub mod background;
+pub mod viewers;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -50,6 +51,9 @@ pub struct BenchSettings {
     pub token: Option<String>,
     /// Heavy requests sent on their own connection while the streams run.
     pub background: Option<background::BackgroundLoad>,
+    /// Live-view pollers while the streams run: how many, and the web address (`host:port`)
+    /// they poll at 30 Hz each.
+    pub viewers: Option<(usize, String)>,
 }
 
 /// What happened.
@@ -73,6 +77,8 @@ pub struct BenchReport {
     pub errors: Vec<String>,
     /// What the background requests did (empty without `--background`).
     pub background: Vec<background::CallReport>,
+    /// What the live-view pollers did, and how many there were (`None` without `--viewers`).
+    pub viewers: Option<(usize, viewers::ViewerReport)>,
 }
 
 impl BenchReport {
@@ -110,6 +116,11 @@ impl BenchReport {
                 format!("\nstream errors {:?}", self.errors)
             }
         ) + &background::summary(&self.background)
+            + &self
+                .viewers
+                .as_ref()
+                .map(|(n, r)| r.summary(*n))
+                .unwrap_or_default()
     }
 }
 
@@ -233,6 +244,13 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
         }
         None => None,
     };
+    let viewers = s.viewers.clone().map(|(n, addr)| {
+        let stopped = stop_background.subscribe();
+        (
+            n,
+            tokio::spawn(viewers::run(addr, n, s.token.clone(), stopped)),
+        )
+    });
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..s.streams {
@@ -247,6 +265,9 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     let _ = stop_background.send(true);
     if let Some(b) = background {
         report.background = b.finish().await;
+    }
+    if let Some((n, v)) = viewers {
+        report.viewers = Some((n, v.await.map_err(|e| e.to_string())?));
     }
     report.rtts.sort_by(f64::total_cmp);
     Ok(report)

@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicU64, Ordering, fence};
 
 use crate::kinematics::{arm_points, forward_kinematics};
 use crate::math::{PI, Real};
-use crate::redundancy::{Binding, FixedPoint, Solution};
+use crate::redundancy::{Binding, FixedPoint, Outcome, Solution};
 use crate::robot::ArmModel;
 use crate::world::Link;
 
@@ -106,8 +106,10 @@ pub struct Frame {
     /// Shoulder S, elbow E, wrist W and tool point T of `q`, **world** frame, metres: the
     /// link capsules are S–E, E–W and W–T.
     pub points: Option<[[Real; 3]; 4]>,
-    /// The safe arc α_E was chosen in, unwrapped around `alpha` (`lo ≤ alpha ≤ hi`, radians;
-    /// `alpha ± π` when every angle is safe); `None` when the step resolved nothing.
+    /// The safe band of α_E: the arc of elbow angles clear of the planes and inside the joint
+    /// limits that holds `alpha`, unwrapped around it (`lo ≤ alpha ≤ hi`, radians; `alpha ± π`
+    /// when every angle is); obstacles are checked by exact clearance and are not in it.
+    /// `None` without `alpha` and for a hold.
     pub band: Option<(Real, Real)>,
     /// The smallest clearance, `None` without obstacles or configuration.
     pub min_clearance: Option<LiveClearance>,
@@ -170,14 +172,19 @@ impl Frame {
             [w(&p.shoulder), w(&p.elbow), w(&p.wrist), w(&tool)]
         });
         let d = &solution.diagnostics;
-        // As the demo's plot: the chosen arc unwrapped around α, all of ±π when nothing binds.
-        let band = match (solution.alpha, d.chosen_arc) {
-            (Some(a), _) if d.safe_arcs.is_full() => Some((a - PI, a + PI)),
-            (Some(a), Some((lo, hi))) => Some((
-                a - (a - lo).rem_euclid(2.0 * PI),
-                a + (hi - a).rem_euclid(2.0 * PI),
-            )),
-            _ => None,
+        // The safe arc (planes ∩ joint limits) holding α, unwrapped around it; the α-rate
+        // window is left out, which at 1 kHz would leave a sliver.
+        // A hold's arcs are those of the pose it refused, not of the configuration it holds.
+        let moved = matches!(solution.outcome, Outcome::Ok | Outcome::Tracking);
+        let band = match solution.alpha.filter(|_| moved) {
+            Some(a) if d.safe_arcs.is_full() => Some((a - PI, a + PI)),
+            Some(a) => d.safe_arcs.arc_containing(a).map(|(lo, hi)| {
+                (
+                    a - (a - lo).rem_euclid(2.0 * PI),
+                    a + (hi - a).rem_euclid(2.0 * PI),
+                )
+            }),
+            None => None,
         };
         Frame {
             replies,
@@ -432,7 +439,6 @@ impl LiveView {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::redundancy::Outcome;
     use std::sync::Arc;
 
     fn frame(k: u64) -> Frame {

@@ -173,9 +173,16 @@ function status(text, error) {
 function sceneBounds(robots, world) {
   const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
   const grow = (p, r) => { for (let i = 0; i < 3; i++) { lo[i] = Math.min(lo[i], p[i] - r); hi[i] = Math.max(hi[i], p[i] + r); } };
+  let floor = Infinity;
   for (const r of robots) {
-    const reach = r.dh.reduce((s, row) => s + Math.abs(row.d), 0) + norm(r.flange_from_tool.translation);
-    grow(r.world_from_base.translation, reach);
+    // Everything the arm can reach: a ball about its shoulder, and its base.
+    const d = r.dh.map((row) => Math.abs(row.d));
+    const reach = d[2] + d[4] + d[6] + norm(r.flange_from_tool.translation);
+    const base = r.world_from_base.translation;
+    const shoulder = place(r.world_from_base, [0, 0, d[0]]);
+    grow(shoulder, reach);
+    grow(base, 0.05);
+    floor = Math.min(floor, base[2]);
   }
   for (const o of (world && world.obstacles) || []) {
     const b = o.aabb;
@@ -184,6 +191,10 @@ function sceneBounds(robots, world) {
     }
   }
   if (!isFinite(lo[0])) { grow([0, 0, 0], 1); }
+  // Nothing below the lowest base needs room unless an obstacle is there.
+  let lowest = floor;
+  for (const o of (world && world.obstacles) || []) if (o.aabb && o.aabb.mins[2] !== null) lowest = Math.min(lowest, o.aabb.mins[2]);
+  if (isFinite(lowest)) lo[2] = Math.max(lo[2], lowest - 0.05);
   return { lo, hi };
 }
 
@@ -368,7 +379,10 @@ function render(sel, arms, world, now) {
     ? `${f.alpha.toFixed(4)} rad` + (f.band ? `  in [${fmt(f.band[0], 3)}, ${fmt(f.band[1], 3)}]` : '') : '–';
   const mc = f && f.min_clearance;
   document.getElementById('clearance').textContent = !mc ? (f && f.clearance_value !== undefined && f.clearance_value !== null ? `${(f.clearance_value * 1000).toFixed(1)} mm` : '–')
-    : `${(mc.value * 1000).toFixed(1)} mm, ${mc.link} – ${mc.obstacle_name || 'obstacle ' + mc.obstacle}`;
+    : `${(mc.value * 1000).toFixed(1)} mm, ${mc.link} – ${mc.obstacle_name || 'obstacle ' + mc.obstacle}`
+      // A refused step reports the clearance its check found; the arm drawn holds its last
+      // safe configuration.
+      + (HELD.has(f.outcome) ? ' (as checked this step; the arm holds)' : '');
   const seq = document.getElementById('seq');
   seq.dataset.seq = f ? String(f.seq) : '';
   seq.textContent = f ? (f.seq !== undefined ? `seq ${f.seq}, ${f.replies} replies` : `row ${f.row}`) : '–';
