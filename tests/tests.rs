@@ -15,6 +15,8 @@
 //! - `metrics`: the Prometheus endpoint counts what a client sent.
 //! - `path`: whole-path plans are feasible, rate limited and smoother than the online resolver.
 //! - `store`: the durable world store across restarts and `kill -9`, through the binary.
+//! - `store_interface`: one suite for the world-store interface against the embedded store and
+//!   the shared (Redis) one, whose part skips with a printed reason without `redis-server`.
 //! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0`.
 //! - `tracking`: the resolver's contract when the target runs ahead of the limits: every move
 //!   exact, safe and within every limit, tracking only toward the target, holds released, and
@@ -36,4 +38,5 @@ mod robust;
 mod service;
 mod singularities;
 mod store;
+mod store_interface;
 mod tracking;

@@ -41,6 +41,10 @@ pub enum Error {
     /// session, or a world that does not admit the robot.
     #[error("{0}")]
     FailedPrecondition(String),
+    /// A change refused because what it was based on changed meanwhile (another server
+    /// changed the world); nothing changed and the call may be retried at once.
+    #[error("{0}")]
+    Aborted(String),
     /// The server is busy (its compute queue is full) or shutting down; the call may be
     /// retried, after `retry_after_ms` milliseconds when that is given.
     #[error("{reason}")]
@@ -151,6 +155,7 @@ impl From<Error> for tonic::Status {
             Error::Unauthenticated(_) => tonic::Status::unauthenticated(msg),
             Error::PermissionDenied(_) => tonic::Status::permission_denied(msg),
             Error::FailedPrecondition(_) => tonic::Status::failed_precondition(msg),
+            Error::Aborted(_) => tonic::Status::aborted(msg),
             Error::Unavailable { retry_after_ms, .. } => {
                 let s = tonic::Status::unavailable(msg);
                 match retry_after_ms {

@@ -20,6 +20,7 @@ pub mod convert;
 pub mod error;
 mod metrics;
 pub mod pb;
+pub mod shared;
 pub mod store;
 mod teleop;
 mod unary;
@@ -456,6 +457,25 @@ pub(crate) fn world_bytes(w: &World) -> usize {
         .fold(0, usize::saturating_add)
 }
 
+/// A stored world rebuilt through the same constructor as every other door, so it means what
+/// it meant when it was acknowledged.
+fn rebuild(stored: &store::StoredWorld) -> Result<World, Error> {
+    let geometry = stored.geometry.clone().unwrap_or_default();
+    let u = pb::UpdateWorldRequest {
+        planes: geometry.planes,
+        add_obstacles: geometry.obstacles,
+        replace_planes: true,
+        clear_obstacles: true,
+        ..Default::default()
+    };
+    let mut w = World::new();
+    // What was acknowledged is kept even if a limit was lowered since.
+    convert::world_edit("", &u)?
+        .apply(&mut w)
+        .map_err(|e| convert::edit_error("", e))?;
+    Ok(w)
+}
+
 /// Hands memory freed by a dropped world back to the system (glibc keeps large freed heaps in
 /// its free lists otherwise, so the process stays at its peak after DeleteWorld).
 pub(crate) fn release_memory() {
@@ -562,22 +582,23 @@ impl Service {
             reason: e.to_string(),
             retry_after_ms: None,
         })?;
-        let service = Self::build(catalogue, config, Some(store));
-        service.state.worlds.restore(snapshot, |stored| {
-            let u = pb::UpdateWorldRequest {
-                planes: stored.geometry.clone().unwrap_or_default().planes,
-                add_obstacles: stored.geometry.clone().unwrap_or_default().obstacles,
-                replace_planes: true,
-                clear_obstacles: true,
-                ..Default::default()
-            };
-            let mut w = World::new();
-            // What was acknowledged is kept even if a limit was lowered since.
-            convert::world_edit("", &u)?
-                .apply(&mut w)
-                .map_err(|e| convert::edit_error("", e))?;
-            Ok(w)
-        })?;
+        let service = Self::build(catalogue, config, Some(store.clone()));
+        service.state.worlds.restore(snapshot, rebuild)?;
+        // A shared store tells of every change, other servers' too; the watcher holds the
+        // state weakly, so it stops once the service is gone.
+        let state = Arc::downgrade(&service.state);
+        store
+            .watch(Box::new(move |heard| match state.upgrade() {
+                Some(s) => {
+                    s.worlds.apply_heard(heard, &rebuild);
+                    true
+                }
+                None => false,
+            }))
+            .map_err(|e| Error::Unavailable {
+                reason: e.to_string(),
+                retry_after_ms: None,
+            })?;
         Ok(service)
     }
 

@@ -47,9 +47,60 @@ pub struct StoreError {
     pub location: String,
     /// What went wrong.
     pub message: String,
+    /// Set when a change was refused because the world is not at the version it was based on
+    /// (another server changed it): its version in the store, 0 when absent.
+    pub conflict: Option<u64>,
 }
 
+impl StoreError {
+    /// A failure of the store itself (unreachable, unreadable), at `location`.
+    pub fn failed(location: impl Into<String>, message: impl Into<String>) -> Self {
+        StoreError {
+            location: location.into(),
+            message: message.into(),
+            conflict: None,
+        }
+    }
+}
+
+/// One change to commit.
+#[derive(Debug, Clone, Copy)]
+pub enum Change<'a> {
+    /// Store this world (its `version` is ignored: the store gives it the next revision).
+    Put(&'a StoredWorld),
+    /// Remove the world.
+    Delete,
+}
+
+/// A change heard from the store, in commit order (see [`WorldStore::watch`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Heard {
+    /// Everything the store holds now: sent when watching starts and after every reconnect, so
+    /// that a change missed while disconnected is never lost.
+    Snapshot(Snapshot),
+    /// World `name` was stored with the version in `world`.
+    Put {
+        /// The world's name.
+        name: String,
+        /// The world, with its version.
+        world: StoredWorld,
+    },
+    /// World `name` was deleted at revision `version`.
+    Deleted {
+        /// The world's name.
+        name: String,
+        /// The revision of the deletion.
+        version: u64,
+    },
+}
+
+/// What a watcher hands every change to; it returns `false` to stop watching.
+pub type Sink = Box<dyn FnMut(Heard) -> bool + Send>;
+
 /// A durable home for named worlds. Every method returns only once the change is durable.
+///
+/// A store is the one source of versions: every commit takes the next value of its revision,
+/// so versions of a name only grow, whichever server commits.
 pub trait WorldStore: Send + Sync + fmt::Debug {
     /// Everything stored.
     ///
@@ -57,21 +108,32 @@ pub trait WorldStore: Send + Sync + fmt::Debug {
     /// [`StoreError`] when the store cannot be read or holds a record it cannot decode.
     fn load(&self) -> Result<Snapshot, StoreError>;
 
-    /// Stores `world` as `name`, replacing what was there, and raises the revision to its
-    /// version.
+    /// Applies `change` to world `name` if its stored version is `expect` (0: absent; `None`:
+    /// whatever it is), giving it the next revision; returns that revision.
     ///
     /// # Errors
-    /// [`StoreError`]; nothing changed.
-    fn put(&self, name: &str, world: &StoredWorld) -> Result<(), StoreError>;
-
-    /// Removes `name` (if present) and raises the revision to `revision`.
-    ///
-    /// # Errors
-    /// [`StoreError`]; nothing changed.
-    fn delete(&self, name: &str, revision: u64) -> Result<(), StoreError>;
+    /// [`StoreError`] with `conflict` set when the version differs; any other
+    /// [`StoreError`] when the store failed. Nothing changed either way.
+    fn commit(
+        &self,
+        name: &str,
+        expect: Option<u64>,
+        change: Change<'_>,
+    ) -> Result<u64, StoreError>;
 
     /// Where the store is, for messages.
     fn location(&self) -> String;
+
+    /// Starts handing `sink` every change committed by anyone (this process too), beginning
+    /// with a [`Heard::Snapshot`], on a thread of the store's own, until `sink` returns `false`.
+    /// A store that only one process can open has nothing to tell and drops `sink`.
+    ///
+    /// # Errors
+    /// [`StoreError`] when watching cannot start.
+    fn watch(&self, sink: Sink) -> Result<(), StoreError> {
+        drop(sink);
+        Ok(())
+    }
 }
 
 const WORLDS: redb::TableDefinition<'_, &str, &[u8]> = redb::TableDefinition::new("worlds");
@@ -102,10 +164,7 @@ impl RedbStore {
     /// [`StoreError`] naming the file, e.g. when another server has it open.
     pub fn open(dir: &Path) -> Result<Self, StoreError> {
         let path = dir.join(Self::FILE);
-        let err = |message: String| StoreError {
-            location: path.display().to_string(),
-            message,
-        };
+        let err = |message: String| StoreError::failed(path.display().to_string(), message);
         std::fs::create_dir_all(dir).map_err(|e| err(format!("cannot create directory: {e}")))?;
         let db = redb::Database::create(&path).map_err(|e| match e {
             redb::DatabaseError::DatabaseAlreadyOpen => err(
@@ -126,10 +185,7 @@ impl RedbStore {
     }
 
     fn err(&self, e: impl fmt::Display) -> StoreError {
-        StoreError {
-            location: self.path.display().to_string(),
-            message: e.to_string(),
-        }
+        StoreError::failed(self.path.display().to_string(), e.to_string())
     }
 
     fn write(
@@ -140,15 +196,6 @@ impl RedbStore {
         f(&txn).map_err(|e| self.err(e))?;
         // Durability::Immediate is redb's default: durable when commit returns.
         txn.commit().map_err(|e| self.err(e))
-    }
-
-    fn raise_revision(meta: &mut redb::Table<'_, &str, u64>, to: u64) -> Result<(), redb::Error> {
-        use redb::ReadableTable as _;
-        let current = meta.get(REVISION)?.map(|v| v.value()).unwrap_or(0);
-        if to > current {
-            meta.insert(REVISION, to)?;
-        }
-        Ok(())
     }
 }
 
@@ -178,20 +225,52 @@ impl WorldStore for RedbStore {
         Ok(out)
     }
 
-    fn put(&self, name: &str, world: &StoredWorld) -> Result<(), StoreError> {
+    fn commit(
+        &self,
+        name: &str,
+        expect: Option<u64>,
+        change: Change<'_>,
+    ) -> Result<u64, StoreError> {
         use prost::Message as _;
-        let bytes = world.encode_to_vec();
+        use redb::ReadableTable as _;
+        let mut outcome = Ok(0);
         self.write(|w| {
-            w.open_table(WORLDS)?.insert(name, bytes.as_slice())?;
-            Self::raise_revision(&mut w.open_table(META)?, world.version)
-        })
-    }
-
-    fn delete(&self, name: &str, revision: u64) -> Result<(), StoreError> {
-        self.write(|w| {
-            w.open_table(WORLDS)?.remove(name)?;
-            Self::raise_revision(&mut w.open_table(META)?, revision)
-        })
+            let mut worlds = w.open_table(WORLDS)?;
+            let mut meta = w.open_table(META)?;
+            let current = match worlds.get(name)? {
+                // A record that cannot be decoded is at no version anyone could expect.
+                Some(v) => StoredWorld::decode(v.value()).map_or(u64::MAX, |s| s.version),
+                None => 0,
+            };
+            if let Some(e) = expect.filter(|&e| e != current) {
+                outcome = Err(StoreError {
+                    location: self.path.display().to_string(),
+                    message: format!(
+                        "world {name:?} is at version {current}, not {e}: changed meanwhile"
+                    ),
+                    conflict: Some(current),
+                });
+                return Ok(());
+            }
+            let revision = meta.get(REVISION)?.map(|v| v.value()).unwrap_or(0) + 1;
+            match change {
+                Change::Put(world) => {
+                    let record = StoredWorld {
+                        version: revision,
+                        ..world.clone()
+                    };
+                    worlds.insert(name, record.encode_to_vec().as_slice())?;
+                }
+                Change::Delete => {
+                    worlds.remove(name)?;
+                }
+            }
+            meta.insert(REVISION, revision)?;
+            outcome = Ok(revision);
+            Ok(())
+        })?;
+        // A refused change wrote nothing; its empty transaction committed harmlessly.
+        outcome
     }
 
     fn location(&self) -> String {
@@ -226,24 +305,34 @@ mod tests {
     }
 
     #[test]
-    fn what_is_stored_is_what_is_loaded_after_reopening_and_revisions_only_grow() {
+    fn what_is_stored_is_what_is_loaded_after_reopening_and_one_process_opens_it() {
         let dir = std::env::temp_dir().join(format!("elbowroom-store-unit-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         {
             let s = RedbStore::open(&dir).unwrap();
             assert_eq!(s.load().unwrap(), Snapshot::default());
-            s.put("cell", &world(3, 2)).unwrap();
-            s.put("other", &world(5, 1)).unwrap();
-            s.delete("other", 7).unwrap();
-            // A put with an older version does not lower the revision.
-            s.put("cell", &world(4, 3)).unwrap();
+            assert_eq!(
+                s.commit("cell", Some(0), Change::Put(&world(0, 2)))
+                    .unwrap(),
+                1
+            );
+            assert_eq!(
+                s.commit("other", None, Change::Put(&world(0, 1))).unwrap(),
+                2
+            );
+            assert_eq!(s.commit("other", Some(2), Change::Delete).unwrap(), 3);
+            assert_eq!(
+                s.commit("cell", Some(1), Change::Put(&world(9, 3)))
+                    .unwrap(),
+                4
+            );
             // A second opener is refused with a message saying what to do.
             let e = RedbStore::open(&dir).unwrap_err();
             assert!(e.to_string().contains("--data-dir"), "{e}");
         }
         let s = RedbStore::open(&dir).unwrap();
         let snap = s.load().unwrap();
-        assert_eq!(snap.revision, 7);
+        assert_eq!(snap.revision, 4);
         assert_eq!(snap.worlds, vec![("cell".to_owned(), world(4, 3))]);
         assert!(s.location().ends_with(RedbStore::FILE));
         drop(s);

@@ -18,7 +18,7 @@ use arc_swap::ArcSwap;
 
 use super::Error;
 use super::convert as cv;
-use super::store::{Snapshot, StoredWorld, WorldStore};
+use super::store::{Change, Heard, Snapshot, StoreError, StoredWorld, WorldStore};
 use crate::access::WorldScope;
 use crate::world::World;
 
@@ -65,6 +65,22 @@ pub(crate) struct Worlds {
     max_worlds: usize,
     /// Where changes are made durable before they are published; `None`: memory only.
     store: Option<Arc<dyn WorldStore>>,
+}
+
+/// A store's refusal as the client sees it: a conflict is retryable at once (the other
+/// server's change is on its way here), a failed store is unavailable.
+fn store_error(name: &str, e: StoreError) -> Error {
+    match e.conflict {
+        Some(now) => Error::Aborted(format!(
+            "world {} was changed by another server meanwhile (now version {now}); nothing \
+             changed, retry",
+            super::error::echo(name)
+        )),
+        None => Error::Unavailable {
+            reason: e.to_string(),
+            retry_after_ms: None,
+        },
+    }
 }
 
 fn not_found(name: &str) -> Error {
@@ -122,25 +138,134 @@ impl Worlds {
         Ok(())
     }
 
-    /// Makes `world` durable as `name` (nothing for an unnamed private world or without a
-    /// store).
-    fn persist(&self, name: &str, world: &World, scope: &WorldScope) -> Result<(), Error> {
+    /// The version of a change of world `name` whose content was at version `expect` (0:
+    /// absent): committed to the store first when there is one (which then gives the version),
+    /// else the next local revision. An unnamed private world never reaches the store.
+    fn commit(&self, name: &str, expect: u64, change: Change<'_>) -> Result<u64, Error> {
         let (Some(store), false) = (&self.store, name.is_empty()) else {
-            return Ok(());
+            return Ok(self.next_revision());
         };
-        let record = StoredWorld {
-            version: world.version(),
+        let version = store
+            .commit(name, Some(expect), change)
+            .map_err(|e| store_error(name, e))?;
+        // Private worlds take later revisions than every stored one this server has seen.
+        self.revision.fetch_max(version, Ordering::AcqRel);
+        Ok(version)
+    }
+
+    fn record(world: &World, scope: &WorldScope) -> StoredWorld {
+        StoredWorld {
+            version: 0,
             robots: scope.robots().map(str::to_owned).collect(),
             geometry: Some(cv::geometry_out(world)),
-        };
-        store.put(name, &record).map_err(|e| Error::Unavailable {
-            reason: e.to_string(),
-            retry_after_ms: None,
-        })
+        }
     }
 
     fn next_revision(&self) -> u64 {
         self.revision.fetch_add(1, Ordering::AcqRel) + 1
+    }
+
+    /// Applies a change heard from a shared store (another server's, or this one's own coming
+    /// back) to the registry, under each world's writers' lock; an entry already at that
+    /// version or later is left alone, so changes apply once and versions never go back.
+    /// Worlds are rebuilt by `build`, as in [`Worlds::restore`]; one that does not build is
+    /// logged and left as it was.
+    pub(crate) fn apply_heard(
+        &self,
+        heard: Heard,
+        build: &impl Fn(&StoredWorld) -> Result<World, Error>,
+    ) {
+        match heard {
+            Heard::Put { name, world } => self.apply_put(&name, &world, build),
+            Heard::Deleted { name, version } => self.apply_delete(&name, version),
+            Heard::Snapshot(snap) => {
+                for (name, world) in &snap.worlds {
+                    self.apply_put(name, world, build);
+                }
+                // A live world the store no longer holds was deleted while we were not
+                // listening (unless it is newer than the snapshot).
+                let gone: Vec<String> = {
+                    let map = self.map.read().unwrap_or_else(|p| p.into_inner());
+                    map.iter()
+                        .filter(|(n, e)| {
+                            !e.is_deleted()
+                                && e.load().version() <= snap.revision
+                                && snap.worlds.binary_search_by(|(s, _)| s.cmp(n)).is_err()
+                        })
+                        .map(|(n, _)| n.clone())
+                        .collect()
+                };
+                for name in gone {
+                    self.apply_delete(&name, snap.revision);
+                }
+                self.revision.fetch_max(snap.revision, Ordering::AcqRel);
+            }
+        }
+    }
+
+    fn apply_put(
+        &self,
+        name: &str,
+        stored: &StoredWorld,
+        build: &impl Fn(&StoredWorld) -> Result<World, Error>,
+    ) {
+        self.revision.fetch_max(stored.version, Ordering::AcqRel);
+        let entry = {
+            let mut map = self.map.write().unwrap_or_else(|p| p.into_inner());
+            map.entry(name.to_owned())
+                .or_insert_with(|| {
+                    Arc::new(WorldEntry {
+                        deleted: AtomicBool::new(true),
+                        ..WorldEntry::default()
+                    })
+                })
+                .clone()
+        };
+        let _guard = entry.write.lock().unwrap_or_else(|p| p.into_inner());
+        if entry.load().version() >= stored.version {
+            return;
+        }
+        match build(stored) {
+            Ok(mut w) => {
+                w.set_version(stored.version);
+                entry.current.store(Arc::new(w));
+                entry
+                    .scope
+                    .store(Arc::new(WorldScope::new(stored.robots.iter().cloned())));
+                entry.deleted.store(false, Ordering::Release);
+            }
+            Err(e) => tracing::error!(
+                world = %name,
+                version = stored.version,
+                "a world from the shared store does not build here, kept as it was: {e}"
+            ),
+        }
+    }
+
+    fn apply_delete(&self, name: &str, version: u64) {
+        self.revision.fetch_max(version, Ordering::AcqRel);
+        let Some(entry) = self
+            .map
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(name)
+            .cloned()
+        else {
+            return;
+        };
+        {
+            let _guard = entry.write.lock().unwrap_or_else(|p| p.into_inner());
+            if entry.load().version() >= version {
+                return;
+            }
+            entry.deleted.store(true, Ordering::Release);
+            let mut empty = World::new();
+            empty.set_version(version);
+            entry.current.store(Arc::new(empty));
+        }
+        drop(entry);
+        let mut map = self.map.write().unwrap_or_else(|p| p.into_inner());
+        map.retain(|_, e| !e.is_deleted() || Arc::strong_count(e) > 1);
     }
 
     /// The geometry bytes of every live world but `name` (see [`super::geometry_bytes`]).
@@ -240,11 +365,15 @@ impl Worlds {
                 return Err(e);
             }
         };
-        world.set_version(self.next_revision());
-        if let Err(e) = self.persist(name, &world, &new) {
-            drop(_guard);
-            self.forget_if_unborn(name, &entry);
-            return Err(e);
+        let expect = if replacing { entry.load().version() } else { 0 };
+        let record = Self::record(&world, &new);
+        match self.commit(name, expect, Change::Put(&record)) {
+            Ok(v) => world.set_version(v),
+            Err(e) => {
+                drop(_guard);
+                self.forget_if_unborn(name, &entry);
+                return Err(e);
+            }
         }
         let world = Arc::new(world);
         entry.current.store(world.clone());
@@ -284,8 +413,9 @@ impl Worlds {
         authorize(&entry.scope())?;
         let mut w = World::clone(&entry.current.load());
         let t = change(&mut w)?;
-        w.set_version(self.next_revision());
-        self.persist(name, &w, &entry.scope())?;
+        let record = Self::record(&w, &entry.scope());
+        let version = self.commit(name, entry.load().version(), Change::Put(&record))?;
+        w.set_version(version);
         let w = Arc::new(w);
         entry.current.store(w.clone());
         Ok((t, w))
@@ -308,15 +438,7 @@ impl Worlds {
                 return Err(not_found(name));
             }
             authorize(&entry.scope())?;
-            let revision = self.next_revision();
-            if let Some(store) = &self.store {
-                store
-                    .delete(name, revision)
-                    .map_err(|e| Error::Unavailable {
-                        reason: e.to_string(),
-                        retry_after_ms: None,
-                    })?;
-            }
+            let revision = self.commit(name, entry.load().version(), Change::Delete)?;
             entry.deleted.store(true, Ordering::Release);
             // The geometry goes now; a session holding the tombstone sees it deleted.
             let mut empty = World::new();

@@ -5,6 +5,7 @@
 //! - [`server`]: a served instance on an ephemeral port.
 
 pub(crate) mod geometry;
+pub(crate) mod redis;
 pub(crate) mod scenes;
 pub(crate) mod server;
 
