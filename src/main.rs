@@ -131,6 +131,10 @@ struct ServeArgs {
     /// Keep worlds in memory only: nothing is read from or written to disk.
     #[arg(long)]
     ephemeral: bool,
+    /// A store shared by a fleet of servers, `redis://[:password@]host:port/db` (overrides
+    /// `[store] url`): worlds and command leases live there instead of on local disk.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["ephemeral", "data_dir"])]
+    store: Option<String>,
     /// Serve Prometheus metrics on this address (`host:port`, `GET /metrics`); off by default.
     #[arg(long, value_name = "ADDR")]
     metrics_addr: Option<String>,
@@ -396,7 +400,24 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             format!("tokens [{}]", token_names.join(", "))
         }
     );
-    let service = if a.ephemeral || file.store.ephemeral == Some(true) {
+    let shared_url = a.store.clone().or(file.store.url.clone());
+    let service = if let Some(url) = shared_url.filter(|_| !a.ephemeral && a.data_dir.is_none()) {
+        let ttl = file.store.lease_ttl.unwrap_or(2.0);
+        if !(0.2..=60.0).contains(&ttl) {
+            return Err(format!("[store] lease_ttl: {ttl} s, must be 0.2 – 60"));
+        }
+        let ttl = std::time::Duration::from_secs_f64(ttl);
+        let store =
+            elbowroom::service::shared::RedisStore::open(&url).map_err(|e| e.to_string())?;
+        let leases = elbowroom::access::shared_lease::SharedLeases::open(&url, ttl)?;
+        Service::with_stores(
+            cat,
+            config,
+            std::sync::Arc::new(store),
+            std::sync::Arc::new(leases),
+        )
+        .map_err(|e| e.to_string())?
+    } else if a.ephemeral || file.store.ephemeral == Some(true) {
         Service::new(cat, config)
     } else {
         let dir = match a.data_dir.or(file.store.dir.clone()) {

@@ -17,6 +17,8 @@
 //! - `store`: the durable world store across restarts and `kill -9`, through the binary.
 //! - `store_interface`: one suite for the world-store interface against the embedded store and
 //!   the shared (Redis) one, whose part skips with a printed reason without `redis-server`.
+//! - `shared_leases`: command leases in the shared store between two servers: one holder at a
+//!   time, take-over after the holder let go, and a holder without its store gives up first.
 //! - `service`: the gRPC service through a real tonic client on `127.0.0.1:0`.
 //! - `tracking`: the resolver's contract when the target runs ahead of the limits: every move
 //!   exact, safe and within every limit, tracking only toward the target, holds released, and
@@ -36,6 +38,7 @@ mod path;
 mod resolver;
 mod robust;
 mod service;
+mod shared_leases;
 mod singularities;
 mod store;
 mod store_interface;

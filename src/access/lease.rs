@@ -7,7 +7,9 @@
 //! completes with who took it, and the holder ends its stream.
 //!
 //! [`LeaseStore`] is the seam for a store shared by several servers; [`LocalLeases`] keeps the
-//! leases of one process.
+//! leases of one process, [`super::shared_lease::SharedLeases`] those of a fleet. A shared
+//! lease can also be lost (it expired because its server could not renew it): the holder then
+//! hears [`Revoked::Lost`] before the store could give the robot to anyone else.
 
 use std::collections::HashMap;
 use std::fmt;
@@ -49,14 +51,50 @@ pub struct Held {
     pub holder: Holder,
 }
 
+/// Why a lease could not be taken.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AcquireError {
+    /// Another session holds it.
+    #[error(transparent)]
+    Held(#[from] Held),
+    /// The lease store cannot be reached, or a take-over did not complete in time.
+    #[error("command lease of robot {robot:?}: {reason}")]
+    Unavailable {
+        /// The robot.
+        robot: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// Why a held lease ended without its holder letting it go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Revoked {
+    /// Another session took it over.
+    TakenOver(Holder),
+    /// It could not be kept (its server could not renew it in the shared store in time), so
+    /// another server may now give it away: the holder must stop commanding.
+    Lost(String),
+}
+
+impl fmt::Display for Revoked {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Revoked::TakenOver(by) => write!(f, "was taken over by {by}"),
+            Revoked::Lost(why) => write!(f, "was lost ({why})"),
+        }
+    }
+}
+
 /// Where leases live.
 pub trait LeaseStore: Send + Sync + fmt::Debug {
     /// Takes the command lease of `robot` for `holder`; with `take_over`, ends the current
-    /// holder's lease first.
+    /// holder's lease first. May block (a shared store waits for the holder to let go).
     ///
     /// # Errors
-    /// [`Held`] when another session holds it and `take_over` is false.
-    fn acquire(&self, robot: &str, holder: Holder, take_over: bool) -> Result<Lease, Held>;
+    /// [`AcquireError::Held`] when another session holds it and `take_over` is false;
+    /// [`AcquireError::Unavailable`] when the store cannot answer.
+    fn acquire(&self, robot: &str, holder: Holder, take_over: bool) -> Result<Lease, AcquireError>;
 
     /// The holder of `robot`'s lease, if any.
     fn holder(&self, robot: &str) -> Option<Holder>;
@@ -66,7 +104,9 @@ pub trait LeaseStore: Send + Sync + fmt::Debug {
 pub struct Lease {
     robot: String,
     holder: Holder,
-    revoked: watch::Receiver<Option<Holder>>,
+    revoked: watch::Receiver<Option<Revoked>>,
+    /// Until when the lease is surely ours (a shared lease: moved on by each renewal).
+    valid_until: Option<watch::Receiver<Instant>>,
     release: Option<Box<dyn FnOnce() + Send + Sync>>,
 }
 
@@ -85,15 +125,23 @@ impl Lease {
     pub fn new(
         robot: &str,
         holder: Holder,
-        revoked: watch::Receiver<Option<Holder>>,
+        revoked: watch::Receiver<Option<Revoked>>,
         release: Box<dyn FnOnce() + Send + Sync>,
     ) -> Self {
         Lease {
             robot: robot.to_owned(),
             holder,
             revoked,
+            valid_until: None,
             release: Some(release),
         }
+    }
+
+    /// A lease that is lost unless `valid_until` keeps moving into the future (renewals of a
+    /// shared lease): [`Lease::revoked`] completes with [`Revoked::Lost`] once it has passed.
+    pub fn expiring(mut self, valid_until: watch::Receiver<Instant>) -> Self {
+        self.valid_until = Some(valid_until);
+        self
     }
 
     /// The robot.
@@ -106,20 +154,52 @@ impl Lease {
         &self.holder
     }
 
-    /// Completes when another session takes the lease over, with who took it; never completes
-    /// otherwise.
-    pub async fn revoked(&mut self) -> Holder {
-        // The guard the wait returns must not live across the pending await below.
-        let by = self
-            .revoked
-            .wait_for(Option::is_some)
-            .await
-            .ok()
-            .and_then(|h| h.clone());
-        match by {
-            Some(h) => h,
-            // The store dropped its side without taking the lease over: the lease stays ours.
-            None => std::future::pending().await,
+    /// Completes when another session takes the lease over, or when it is lost; never
+    /// completes otherwise.
+    pub async fn revoked(&mut self) -> Revoked {
+        let lost = || Revoked::Lost("it could not be renewed in the shared store in time".into());
+        let Lease {
+            revoked,
+            valid_until,
+            ..
+        } = self;
+        let mut renewer_alive = valid_until.is_some();
+        loop {
+            let until = valid_until.as_ref().map(|v| *v.borrow());
+            let renewed = async {
+                match valid_until.as_mut() {
+                    Some(v) if renewer_alive => v.changed().await.is_ok(),
+                    _ => std::future::pending().await,
+                }
+            };
+            // What woke us: `Some(Some(r))` a revocation, `Some(None)` the store dropped its
+            // side (the lease stays ours until its deadline, if it has one), `None` a renewal.
+            let woke: Option<Option<Revoked>> = tokio::select! {
+                biased;
+                // The guard the wait returns must not live across an await.
+                r = revoked.wait_for(Option::is_some) => Some(r.ok().and_then(|g| g.clone())),
+                () = async {
+                    match until {
+                        Some(t) => tokio::time::sleep_until(t.into()).await,
+                        None => std::future::pending().await,
+                    }
+                } => return lost(),
+                alive = renewed => {
+                    renewer_alive = alive;
+                    None
+                }
+            };
+            match woke {
+                Some(Some(by)) => return by,
+                Some(None) => match until {
+                    Some(t) => {
+                        tokio::time::sleep_until(t.into()).await;
+                        return lost();
+                    }
+                    None => std::future::pending::<()>().await,
+                },
+                None => {}
+            }
         }
     }
 }
@@ -135,7 +215,7 @@ impl Drop for Lease {
 #[derive(Debug)]
 struct Entry {
     holder: Holder,
-    revoke: watch::Sender<Option<Holder>>,
+    revoke: watch::Sender<Option<Revoked>>,
 }
 
 /// The leases of this process.
@@ -145,16 +225,19 @@ pub struct LocalLeases {
 }
 
 impl LeaseStore for LocalLeases {
-    fn acquire(&self, robot: &str, holder: Holder, take_over: bool) -> Result<Lease, Held> {
+    fn acquire(&self, robot: &str, holder: Holder, take_over: bool) -> Result<Lease, AcquireError> {
         let mut held = self.held.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(current) = held.get(robot) {
             if !take_over {
                 return Err(Held {
                     robot: robot.to_owned(),
                     holder: current.holder.clone(),
-                });
+                }
+                .into());
             }
-            current.revoke.send_replace(Some(holder.clone()));
+            current
+                .revoke
+                .send_replace(Some(Revoked::TakenOver(holder.clone())));
         }
         let (revoke, revoked) = watch::channel(None);
         held.insert(
@@ -202,7 +285,9 @@ mod tests {
     async fn one_holder_at_a_time_released_on_drop_and_taken_over_on_request() {
         let store = LocalLeases::default();
         let mut first = store.acquire("iiwa14", holder(1), false).unwrap();
-        let e = store.acquire("iiwa14", holder(2), false).unwrap_err();
+        let Err(AcquireError::Held(e)) = store.acquire("iiwa14", holder(2), false) else {
+            panic!("held");
+        };
         assert_eq!(e.holder.session, 1);
         assert!(e.to_string().contains("session 1 (token \"t1\")"), "{e}");
         // Another robot is independent.
@@ -215,7 +300,7 @@ mod tests {
         let by = tokio::time::timeout(Duration::from_secs(5), first.revoked())
             .await
             .expect("the first holder is told at once");
-        assert_eq!(by.session, 4);
+        assert!(matches!(by, Revoked::TakenOver(h) if h.session == 4));
         drop(first);
         assert_eq!(store.holder("iiwa14").unwrap().session, 4);
         assert!(store.acquire("iiwa14", holder(5), false).is_err());

@@ -13,6 +13,7 @@
 //! This module knows nothing of gRPC: the service maps a [`Denied`] onto PERMISSION_DENIED.
 
 pub mod lease;
+pub mod shared_lease;
 pub mod token;
 
 use std::collections::BTreeSet;

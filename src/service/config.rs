@@ -49,6 +49,8 @@
 //! [store]                         # where worlds are kept (durable; changes survive restarts)
 //! dir = "data"                    # default: the platform's local data directory
 //! # ephemeral = true              # memory only
+//! # url = "redis://127.0.0.1:6379/0"  # a fleet's shared store: worlds and command leases
+//! # lease_ttl = 2.0               # seconds a shared command lease lives without renewal
 //!
 //! [tls]                           # both or neither; none: plaintext
 //! cert = "server.pem"             # PEM certificate chain, leaf first
@@ -108,6 +110,12 @@ pub struct StoreFile {
     pub dir: Option<PathBuf>,
     /// `true`: worlds in memory only.
     pub ephemeral: Option<bool>,
+    /// A shared store (`redis://…`) for a fleet of servers: worlds and command leases.
+    pub url: Option<String>,
+    /// Seconds a shared command lease lives without renewal (default 2; at least 0.2). Its
+    /// holder renews it every quarter of that and stops commanding after three quarters
+    /// without a renewal; a take-over completes within about a quarter.
+    pub lease_ttl: Option<f64>,
 }
 
 /// `[tls]`: PEM files of the server's identity; both or neither.

@@ -564,7 +564,7 @@ impl Service {
     /// A service over `catalogue` with `config`, its worlds in memory only (lost when the
     /// process ends).
     pub fn new(catalogue: Catalogue, config: ServiceConfig) -> Self {
-        Self::build(catalogue, config, None)
+        Self::build(catalogue, config, None, Arc::new(LocalLeases::default()))
     }
 
     /// A service whose worlds live in `store`: what it holds is loaded now, and every change
@@ -578,11 +578,25 @@ impl Service {
         config: ServiceConfig,
         store: Arc<dyn store::WorldStore>,
     ) -> Result<Self, Error> {
+        Self::with_stores(catalogue, config, store, Arc::new(LocalLeases::default()))
+    }
+
+    /// A service whose worlds live in `store` and whose command leases live in `leases`: a
+    /// fleet's servers share both (see [`shared`] and [`crate::access::shared_lease`]).
+    ///
+    /// # Errors
+    /// As [`Service::with_store`].
+    pub fn with_stores(
+        catalogue: Catalogue,
+        config: ServiceConfig,
+        store: Arc<dyn store::WorldStore>,
+        leases: Arc<dyn LeaseStore>,
+    ) -> Result<Self, Error> {
         let snapshot = store.load().map_err(|e| Error::Unavailable {
             reason: e.to_string(),
             retry_after_ms: None,
         })?;
-        let service = Self::build(catalogue, config, Some(store.clone()));
+        let service = Self::build(catalogue, config, Some(store.clone()), leases);
         service.state.worlds.restore(snapshot, rebuild)?;
         // A shared store tells of every change, other servers' too; the watcher holds the
         // state weakly, so it stops once the service is gone.
@@ -616,6 +630,7 @@ impl Service {
         catalogue: Catalogue,
         config: ServiceConfig,
         store: Option<Arc<dyn store::WorldStore>>,
+        leases: Arc<dyn LeaseStore>,
     ) -> Self {
         let threads = match config.limits.compute_threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -626,7 +641,7 @@ impl Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
                 worlds: worlds::Worlds::new(config.limits.max_worlds, store),
-                leases: Arc::new(LocalLeases::default()),
+                leases,
                 sessions: AtomicUsize::new(0),
                 session_ids: AtomicU64::new(0),
                 empty: Arc::new(World::new()),

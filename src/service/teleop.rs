@@ -20,7 +20,7 @@ use super::error::Error;
 use super::pb;
 use super::unary::{apply_update, positive_dt};
 use super::{SESSION_TIMEOUT_RANGE, SessionSlot, State, WorldEntry};
-use crate::access::lease::{Holder, Lease};
+use crate::access::lease::{AcquireError, Holder, Lease, Revoked};
 use crate::access::{Permission, Principal, WorldAccess};
 use crate::kinematics::forward_kinematics;
 use crate::math::Pose;
@@ -90,7 +90,7 @@ fn validate_start(state: &State, who: Principal, s: &pb::SessionStart) -> Result
 
 /// Takes the command lease of an exclusive robot for the session (taking it over when asked
 /// and allowed); nothing for a shared robot.
-fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), Error> {
+async fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), Error> {
     if state.catalogue.command_mode(&start.robot) != CommandMode::Exclusive {
         return Ok(());
     }
@@ -105,11 +105,24 @@ fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), E
         principal: start.who.name.clone(),
         since: Instant::now(),
     };
-    let previous = state.leases.holder(&start.robot);
-    let lease = state
-        .leases
-        .acquire(&start.robot, holder, take_over)
-        .map_err(|held| Error::FailedPrecondition(held.to_string()))?;
+    // A shared store answers over the network and a take-over waits for the holder to let
+    // go: off the runtime's threads.
+    let (leases, robot) = (state.leases.clone(), start.robot.clone());
+    let (previous, acquired) = tokio::task::spawn_blocking(move || {
+        (
+            leases.holder(&robot),
+            leases.acquire(&robot, holder, take_over),
+        )
+    })
+    .await
+    .map_err(|e| Error::Internal(format!("lease task: {e}")))?;
+    let lease = acquired.map_err(|e| match e {
+        AcquireError::Held(held) => Error::FailedPrecondition(held.to_string()),
+        e @ AcquireError::Unavailable { .. } => Error::Unavailable {
+            reason: e.to_string(),
+            retry_after_ms: None,
+        },
+    })?;
     if let Some(p) = previous.filter(|_| take_over) {
         tracing::info!(
             target: "audit",
@@ -166,7 +179,7 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let take_over = start.take_over;
         let mut start = validate_start(&self.0, who, &start)?;
         let slot = self.0.claim_session()?;
-        take_lease(&self.0, &mut start, take_over)?;
+        take_lease(&self.0, &mut start, take_over).await?;
         let id = start.id;
         let (tx, rx) = mpsc::channel(64);
         let state = self.0.clone();
@@ -250,7 +263,7 @@ async fn run_session(
     );
     let mut lease = start.lease.take();
     let metrics = state.metrics.session(&start.robot);
-    let mut taken_by: Option<Holder> = None;
+    let mut taken_by: Option<Revoked> = None;
     let (mut commands, mut invalid) = (0u64, 0u64);
     let mut stop = state.shutting_down.subscribe();
     // Why a broken stream broke, for the one line that ends the session.
@@ -425,11 +438,15 @@ async fn run_session(
     // The slot is free before the last word: a client that reads nothing cannot hold it.
     drop(slot);
     let last_word = match end_reason {
-        "lease taken over" => taken_by.map(|by| {
-            Status::aborted(format!(
-                "the command lease of robot {:?} was taken over by {by}; the robot now follows that session",
+        "lease taken over" => taken_by.map(|by| match by {
+            Revoked::TakenOver(_) => Status::aborted(format!(
+                "the command lease of robot {:?} {by}; the robot now follows that session",
                 start.robot
-            ))
+            )),
+            Revoked::Lost(_) => Status::aborted(format!(
+                "the command lease of robot {:?} {by}: this server stops commanding it and the robot holds its last commanded configuration; start a new session to continue",
+                start.robot
+            )),
         }),
         // A stream the server ends is never OK: the client must know no more answers come.
         "server shutdown" => Some(Status::unavailable(
