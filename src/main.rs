@@ -441,9 +441,16 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             continue;
         }
         let f = load_world_file(path).map_err(|e| e.to_string())?;
-        service
-            .put_world(name, f.world, &f.robots)
-            .map_err(|e| format!("world {name:?}: {e}"))?;
+        match service.put_world(name, f.world, &f.robots) {
+            Ok(()) => {}
+            // Servers of a fleet starting together: another one seeded it first.
+            Err(elbowroom::service::Error::Aborted(_)) => tracing::info!(
+                world = %name,
+                file = %path.display(),
+                "world seeded by another server meanwhile; kept as stored"
+            ),
+            Err(e) => return Err(format!("world {name:?}: {e}")),
+        }
     }
     let store_line = match service.store_location() {
         Some(l) => format!("worlds stored in {l}"),

@@ -265,8 +265,13 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
     })
     .await
     .map_err(|e| e.to_string())?;
+    let mut request = authed(ReceiverStream::new(rx), &s.token);
+    // The robot in a header, for a proxy that routes a robot's streams to one server.
+    if let Ok(v) = s.robot.parse() {
+        request.metadata_mut().insert("elbowroom-robot", v);
+    }
     let mut inbound = pb::teleop_client::TeleopClient::new(ch)
-        .teleoperate(authed(ReceiverStream::new(rx), &s.token))
+        .teleoperate(request)
         .await
         .map_err(|e| e.message().to_owned())?
         .into_inner();

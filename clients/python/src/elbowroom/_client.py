@@ -44,7 +44,8 @@ class IkSolution:
 class Solution:
     """A resolver answer. `outcome` is the lower-case name (`ok`, `unreachable`, ...); `q` is
     the configuration to command (the new one when `ok`, else the last safe one; None before
-    any), with its `alpha` and `branch`; `diagnostics` is the message (arcs, clearance, margins)."""
+    any), with its `alpha` and `branch`; `world_version` the version of the world it was
+    resolved against; `diagnostics` is the message (arcs, clearance, margins)."""
 
     def __init__(self, m):
         self.outcome = outcome_name(m.outcome)
@@ -52,6 +53,7 @@ class Solution:
         self.alpha = m.alpha if m.HasField("alpha") else None
         self.branch = m.branch if m.HasField("branch") else None
         self.diagnostics = m.diagnostics
+        self.world_version = m.diagnostics.world_version
 
     @property
     def ok(self):

@@ -36,13 +36,17 @@ class Teleop:
     a stream the server ends raises `ElbowroomError` from `recv`."""
 
     def __init__(self, client, start):
+        self._closed = False
         self._outbox = queue.Queue()
         self._outbox.put(pb.TeleopRequest(start=start))
         self._inbox = queue.Queue()
         self._backlog = collections.deque()
         self._seq = 0
         self._timeout = client.timeout
-        self._call = client.teleop_stub.Teleoperate(self._requests(), metadata=client.metadata)
+        # The robot in a header too, so that a proxy can route every stream of one robot to
+        # the same server (the message itself is not visible to it).
+        metadata = tuple(client.metadata) + (("elbowroom-robot", start.robot),)
+        self._call = client.teleop_stub.Teleoperate(self._requests(), metadata=metadata)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -58,7 +62,16 @@ class Teleop:
             for r in self._call:
                 self._inbox.put(r)
         except Exception as e:  # grpc.RpcError when the stream ends with a status
-            self._inbox.put(ElbowroomError.from_rpc(e) if hasattr(e, "code") else e)
+            err = ElbowroomError.from_rpc(e) if hasattr(e, "code") else e
+            # A proxy resets a stream whose server went away (HAProxy: RST_STREAM CANCEL), which
+            # gRPC reports as CANCELLED; this client cancels nothing itself, so it is the
+            # server being unavailable, and the caller should reconnect.
+            if isinstance(err, ElbowroomError) and err.code == grpc.StatusCode.CANCELLED and not self._closed:
+                err = ElbowroomError(
+                    grpc.StatusCode.UNAVAILABLE,
+                    f"the stream was reset from the server's side (it or the proxy went away; {err.message}); reconnect",
+                )
+            self._inbox.put(err)
         finally:
             self._inbox.put(_END)
 
@@ -131,6 +144,7 @@ class Teleop:
 
     def close(self):
         """Ends the stream (the server frees the session)."""
+        self._closed = True
         self._outbox.put(None)
         self._reader.join(timeout=5)
 
