@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Instructions per call of the kinematics hot paths, by callgrind (needs valgrind):
-#   bash benches/instructions.sh [MODE ...]     (default: fk ik_one_branch ik_all_eight)
+#   bash benches/instructions.sh [MODE ...]     (default: fk ik_one_branch ik_all_eight;
+#   also live_publish live_read)
 # Each mode runs at 0 and N calls; the difference over N is the per-call count, set-up excluded.
 set -euo pipefail
 cd "$(dirname "$0")/.."
