@@ -3,7 +3,8 @@
 //!
 //! Starts its own `redis-server` on a free port (skips, saying so, without one), then commits
 //! 2000 changes from one `RedisStore` at about 500 Hz while a second one watches, and prints the
-//! delay from each commit's acknowledgement to its arrival at the watcher (p50, p99, max). The
+//! delay from each commit (sent, and acknowledged) to its arrival at the watcher (p50, p99,
+//! max); a change that never arrives fails the bench. The
 //! registry's own work on arrival (rebuilding the world, one atomic swap) comes on top and is
 //! measured by the `resolver` benches' world updates; sessions read the swapped world on their
 //! next command.
@@ -100,29 +101,49 @@ fn main() {
     let n = 2000;
     let mut acked = Vec::with_capacity(n);
     for _ in 0..n {
+        let sent = Instant::now();
         let v = writer.commit("cell", None, Change::Put(&world)).unwrap();
-        acked.push((v, Instant::now()));
+        acked.push((v, sent, Instant::now()));
         std::thread::sleep(Duration::from_millis(2));
     }
     std::thread::sleep(Duration::from_millis(200));
     let arrived = arrived.lock().unwrap();
-    let mut delays: Vec<f64> = acked
-        .iter()
-        .map(|(v, t)| {
-            arrived.get(v).map_or(f64::INFINITY, |a| {
-                a.saturating_duration_since(*t).as_secs_f64()
+    // The watcher often hears a change before the writer has read its acknowledgement, so the
+    // delay is given from both ends of the commit: from when it was sent (an upper bound that
+    // includes the commit's own round trip) and from its acknowledgement (0 when heard first).
+    let delays = |from_ack: bool| {
+        let mut d: Vec<f64> = acked
+            .iter()
+            .map(|(v, sent, ack)| {
+                let t = if from_ack { ack } else { sent };
+                arrived.get(v).map_or(f64::INFINITY, |a| {
+                    a.saturating_duration_since(*t).as_secs_f64()
+                })
             })
-        })
-        .collect();
-    delays.sort_by(f64::total_cmp);
-    let pct = |p: f64| delays[((delays.len() - 1) as f64 * p).round() as usize] * 1e3;
-    let missing = delays.iter().filter(|d| d.is_infinite()).count();
+            .collect();
+        d.sort_by(f64::total_cmp);
+        d
+    };
+    let pct = |d: &[f64], p: f64| d[((d.len() - 1) as f64 * p).round() as usize] * 1e3;
+    let (sent, ack) = (delays(false), delays(true));
+    let missing = sent.iter().filter(|d| d.is_infinite()).count();
+    let heard_first = acked
+        .iter()
+        .filter(|(v, _, ack)| arrived.get(v).is_some_and(|a| a <= ack))
+        .count();
     println!(
-        "propagation (commit acknowledged on one store → heard by another's watcher, {n} changes, loopback): \
-         p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {missing} not heard",
-        pct(0.5),
-        pct(0.99),
-        pct(1.0)
+        "propagation (a commit on one store → heard by another's watcher, {n} changes, loopback): \
+         from the commit sent p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; from its acknowledgement \
+         p99 {:.3} ms, max {:.3} ms ({heard_first} heard before it); {missing} not heard",
+        pct(&sent, 0.5),
+        pct(&sent, 0.99),
+        pct(&sent, 1.0),
+        pct(&ack, 0.99),
+        pct(&ack, 1.0)
+    );
+    assert_eq!(
+        missing, 0,
+        "a committed change never reached the other store's watcher"
     );
     let _ = redis.kill();
     let _ = redis.wait();

@@ -6,6 +6,8 @@
 //! - `singularities`: the neighbourhoods of every singularity give finite, flagged answers.
 //! - `cli`: the batch command line end to end.
 //! - `conventions`: the iiwa presets' joints, limits and flange against a public description.
+//! - `deploy`: the Kubernetes ConfigMap and Secret start a server that answers as the manifests
+//!   say (health without a token, the robots with one).
 //! - `doors`: a world means the same through every door (files, each RPC, a stream), and no
 //!   `OK` over gRPC or from the CLI is unsafe by geometry computed in the test.
 //! - `resolver`: the online resolver is safe (independent check), continuous, follows world
@@ -30,6 +32,7 @@ mod util;
 mod access;
 mod cli;
 mod conventions;
+mod deploy;
 mod doors;
 mod fk_reference;
 mod ik_round_trip;

@@ -20,8 +20,8 @@ spec:
           image: redis:7
           args: ["--appendonly", "yes", "--appendfsync", "always", "--requirepass", "$(REDIS_PASSWORD)"]
           env:
-            - name: REDIS_PASSWORD
-              value: CHANGE-ME   # the password in the Secret's store-url
+            - name: REDIS_PASSWORD   # the same password as in the Secret's store-url
+              valueFrom: {secretKeyRef: {name: elbowroom-secrets, key: redis-password}}
           ports:
             - {name: redis, containerPort: 6379}
           resources:

@@ -8,5 +8,6 @@ metadata:
 type: Opaque
 stringData:
   store-url: "redis://:CHANGE-ME@elbowroom-redis:6379/0"
+  redis-password: "CHANGE-ME"      # the trial Redis's (deploy/k8s/redis.yaml); in store-url too
   fleet-planner: "CHANGE-ME-planner-token"
   operator: "CHANGE-ME-operator-token"
