@@ -10,7 +10,7 @@ data:
     addr = "0.0.0.0:50051"
     robots = "/etc/elbowroom/robots.toml"
     [limits]
-    max_sessions = 64          # 16 streams per core at 1 kHz (README "Scaling") × 4 cores
+    max_sessions = 64          # 16 streams per core at 1 kHz (README "A fleet of servers", sizing) × 4 cores
     [store]
     lease_ttl = 2.0            # a dead pod's robots are free again within 2 s
     [tokens.fleet-planner]

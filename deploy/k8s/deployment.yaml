@@ -36,7 +36,7 @@ spec:
             grpc: {port: 50051}
             initialDelaySeconds: 5
             periodSeconds: 10
-          # Sized from the benches (README "Scaling"): 16 streams at 1 kHz per core with p99
+          # Sized from the benches (README "A fleet of servers", sizing): 16 streams at 1 kHz per core with p99
           # under 1 ms, 64 sessions per pod; memory for the worlds held (estimated by
           # max_world_bytes) plus the process.
           resources:
