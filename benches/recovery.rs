@@ -8,14 +8,17 @@
 //! - (c) the same at 2.5× with 16 balls placed 3–12 cm from the links along the free-space run;
 //! - (d) a path that leaves the reachable workspace for a stretch and comes back;
 //! - (e) a wall that closes in on the elbow while the flange stands still: the only safe
-//!   continuation is the elbow swinging away ahead of it.
+//!   continuation is the elbow swinging away ahead of it. The wall stops where the shoulder,
+//!   wrist and tool are still clear of it, and only walls that leave a safe configuration on
+//!   the seed's branch at the end are used.
 //!
 //! Per family: the fraction of exact (`ok`) steps, the largest and mean lag (position mm,
 //! orientation mrad), the time from the target stopping to exact again (largest over the
 //! family, ms, with the largest physical lower bound `max_j |Δq_j| / v_j` for the joints' own
 //! motion over that stretch), steps held, per-step time median and p99 (µs, every step
 //! including tracking ones), and violations of joint limits, joint speeds, α rate and clearance
-//! found by an independent re-check of every commanded configuration.
+//! found by an independent re-check of every commanded configuration. With `-- --why`, each
+//! session that never became exact again is listed with what its last 500 steps answered.
 
 use std::time::Instant;
 
@@ -84,6 +87,8 @@ struct Family {
     v_speed: usize,
     v_rate: usize,
     v_clear: usize,
+    /// Per session never exact again: what its last 500 steps answered (`--why`).
+    why: Vec<String>,
 }
 
 fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
@@ -93,6 +98,8 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
     let mut prev = s.q0;
     let mut q_at_stop = None;
     let mut exact_at = None;
+    let mut tail: std::collections::BTreeMap<String, usize> = Default::default();
+    let mut last_err = (0.0, 0.0);
     for (k, target) in s.targets.iter().enumerate() {
         let world = &s.worlds[k.min(s.worlds.len() - 1)];
         let t0 = Instant::now();
@@ -121,8 +128,17 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
                 }
             }
         }
+        if k + 500 >= s.targets.len() {
+            let key = format!(
+                "{} {}",
+                sol.outcome.name(),
+                sol.binding.map_or(String::new(), |b| b.to_string())
+            );
+            *tail.entry(key).or_insert(0) += 1;
+        }
         let Some(q) = sol.q else { continue };
         let (dp, dr) = pose_error(&forward_kinematics(arm, &q), target);
+        last_err = (dp, dr);
         fam.lag_mm.push(dp * 1e3);
         fam.lag_mrad.push(dr * 1e3);
         if q != prev {
@@ -139,38 +155,7 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
             {
                 fam.v_rate += 1;
             }
-            let p = arm_points(arm, &q);
-            let tool = (forward_kinematics(arm, &q) * arm.flange_from_tool())
-                .translation
-                .vector;
-            let wb = arm.world_from_base();
-            let (sw, ew, ww, tw) = (
-                wb * nalgebra::Point3::from(p.shoulder),
-                wb * nalgebra::Point3::from(p.elbow),
-                wb * nalgebra::Point3::from(p.wrist),
-                wb * nalgebra::Point3::from(tool),
-            );
-            let links = LinkCapsules::from_points(arm, &p.shoulder, &p.elbow, &p.wrist, &tool);
-            let c = clearance(world.scene(), &links, Real::INFINITY);
-            let radii = arm.link_radii();
-            let planes_ok = world.planes().iter().all(|pl| {
-                [
-                    (sw, ew, radii.upper_arm),
-                    (ew, ww, radii.forearm),
-                    (ww, tw, radii.hand),
-                ]
-                .iter()
-                .all(|(a, b, rad)| {
-                    pl.signed_distance(&a.coords)
-                        .min(pl.signed_distance(&b.coords))
-                        >= rad + settings.safety_distance - 1e-9
-                })
-            });
-            if c.summary
-                .min
-                .is_some_and(|m| m.value < settings.safety_distance - 1e-9)
-                || !planes_ok
-            {
+            if !clear(arm, world, &q, settings.safety_distance - 1e-9) {
                 fam.v_clear += 1;
             }
         }
@@ -186,8 +171,48 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
                 .fold(0.0, Real::max);
             fam.min_ms.push(t * 1e3);
         }
-        _ => fam.never += 1,
+        _ => {
+            fam.never += 1;
+            fam.why.push(format!(
+                "ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
+                last_err.0 * 1e3,
+                last_err.1 * 1e3
+            ));
+        }
     }
+}
+
+/// Whether configuration `q` keeps every link capsule `safety` metres clear of every plane and
+/// obstacle of `world` (the bench's own re-check, from FK and the capsules).
+fn clear(arm: &ArmModel, world: &World, q: &JointVector, safety: Real) -> bool {
+    let p = arm_points(arm, q);
+    let tool = (forward_kinematics(arm, q) * arm.flange_from_tool())
+        .translation
+        .vector;
+    let wb = arm.world_from_base();
+    let (sw, ew, ww, tw) = (
+        wb * nalgebra::Point3::from(p.shoulder),
+        wb * nalgebra::Point3::from(p.elbow),
+        wb * nalgebra::Point3::from(p.wrist),
+        wb * nalgebra::Point3::from(tool),
+    );
+    let links = LinkCapsules::from_points(arm, &p.shoulder, &p.elbow, &p.wrist, &tool);
+    let c = clearance(world.scene(), &links, Real::INFINITY);
+    let radii = arm.link_radii();
+    let planes_ok = world.planes().iter().all(|pl| {
+        [
+            (sw, ew, radii.upper_arm),
+            (ew, ww, radii.forearm),
+            (ww, tw, radii.hand),
+        ]
+        .iter()
+        .all(|(a, b, rad)| {
+            pl.signed_distance(&a.coords)
+                .min(pl.signed_distance(&b.coords))
+                >= rad + safety
+        })
+    });
+    planes_ok && c.summary.min.is_none_or(|m| m.value >= safety)
 }
 
 fn pct(v: &mut [Real], p: Real) -> Real {
@@ -232,6 +257,11 @@ fn print(name: &str, f: &mut Family) {
         f.v_rate,
         f.v_clear,
     );
+    if std::env::args().any(|a| a == "--why") {
+        for w in &f.why {
+            println!("    never exact again: {w}");
+        }
+    }
 }
 
 /// 16 balls 3–12 cm (surface to link surface) from the links of configurations along a
@@ -404,9 +434,20 @@ fn main() {
         let e = c.point(elbowroom::kinematics::elbow_angle(&arm, &q0));
         let out = (e - c.center).normalize();
         // The wall's safe side faces the axis; it starts 0.15 m beyond the elbow and stops
-        // 0.3 R short of the axis on the elbow's side.
-        let stop_at = 0.3 * c.radius;
-        if c.radius < 0.15 {
+        // 0.3 R short of the axis on the elbow's side, or 1 cm beyond where the shoulder, the
+        // wrist and the tool (which no elbow angle moves) are just clear of it.
+        let rr = arm.link_radii();
+        let tool = (pose * arm.flange_from_tool()).translation.vector;
+        let fixed = [
+            ((c.shoulder - c.center).dot(&out), rr.upper_arm),
+            ((c.wrist - c.center).dot(&out), rr.forearm.max(rr.hand)),
+            ((tool - c.center).dot(&out), rr.hand),
+        ]
+        .iter()
+        .map(|(x, r)| x + r + ResolverSettings::default().safety_distance)
+        .fold(Real::NEG_INFINITY, Real::max);
+        let stop_at = (0.3 * c.radius).max(fixed + 0.01);
+        if c.radius < 0.15 || stop_at > 0.8 * c.radius {
             continue;
         }
         let start_at = c.radius + 0.15;
@@ -423,6 +464,21 @@ fn main() {
                 w
             })
             .collect();
+        // Only walls that leave a safe configuration at the end on the seed's branch (sampled
+        // elbow angles, re-checked by the bench's own FK and capsules).
+        let last = worlds.last().unwrap();
+        let t = elbowroom::kinematics::IkTarget::new(&arm, &pose).unwrap();
+        let branch = elbowroom::kinematics::Branch::of(&q0);
+        let safe_at_end = (0..720).any(|k| {
+            let q = t
+                .solve_branch(&arm, -PI + 2.0 * PI * k as Real / 720.0, branch)
+                .q;
+            arm.within_limits(&q)
+                && clear(&arm, last, &q, ResolverSettings::default().safety_distance)
+        });
+        if !safe_at_end {
+            continue;
+        }
         let s = Scenario {
             q0,
             targets: vec![pose; steps + 1000],

@@ -1,16 +1,19 @@
 //! The resolver's contract when the target runs ahead of what the limits allow: every reply
 //! that moves the arm is exact (FK of the commanded configuration is the reported pose, by the
-//! tests' own DH product), safe and within every limit over its dt; a tracking reply lies on the
-//! geodesic from the current flange pose to the target and never increases the distance to a
-//! target that stands still; a held target is reached again; and each refusal is classified
-//! exactly, checked against dense scans with the independent geometry.
+//! tests' own DH product), safe and within every limit over its dt; a tracking reply never
+//! increases the distance to a target that stands still, and lies on the geodesic from the
+//! current flange pose to the target unless it moved along a joint-space line; a held target
+//! is reached again; and each refusal is classified exactly, checked against dense scans with
+//! the independent geometry.
 
 use crate::resolver::random_world;
 use crate::util::geometry::{IndependentArm, array};
 use crate::util::{Rng, TOL, check_safe, random_q, test_arms};
 use elbowroom::kinematics::{Branch, IkTarget, elbow_angle, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
-use elbowroom::redundancy::{Binding, Command, Outcome, Resolver, ResolverSettings, Solution};
+use elbowroom::redundancy::{
+    Binding, Command, Outcome, Resolver, ResolverSettings, Solution, TrackingPath,
+};
 use elbowroom::robot::{ArmModel, preset};
 use elbowroom::world::{Obstacle, ObstacleShape, World};
 use nalgebra::{Matrix4, Rotation3, Translation3, UnitQuaternion};
@@ -65,8 +68,9 @@ fn distance(a: &(Vec3, Rotation3<Real>), b: &(Vec3, Rotation3<Real>)) -> (Real, 
 /// Everything a reply that follows a configuration `prev` (DH) must satisfy, checked with the
 /// independent geometry: a moving reply is exact at the pose it reports, safe, within the
 /// position limits, every joint within `v·dt` of `prev`, the elbow within the α rate of the
-/// continuity angle, on `prev`'s branch; a tracking reply's pose lies on the geodesic from
-/// FK(prev) to the target with truthful errors; a held reply carries `prev`.
+/// continuity angle, on `prev`'s branch; a tracking reply grows neither error, and its pose
+/// lies on the geodesic from FK(prev) to the target (at fraction 0 when the elbow alone
+/// turned) unless it says it moved along a joint-space line; a held reply carries `prev`.
 fn check_reply(
     model: &ArmModel,
     world: &World,
@@ -149,11 +153,30 @@ fn check_reply(
         if sol.binding.is_none() {
             return Err("tracking names no binding constraint".into());
         }
+        let from = independent_flange(model, prev);
+        let (d0, r0) = distance(&from, &goal);
+        if dp > d0 + TOL || dr > r0 + TOL {
+            return Err(format!(
+                "tracking moved away: {d0} → {dp} m, {r0} → {dr} rad"
+            ));
+        }
+        match sol.diagnostics.tracking_path {
+            // Not on the geodesic by design; how far it moved is bounded by the speeds above,
+            // and neither error grew.
+            Some(TrackingPath::JointLine) => return Ok(()),
+            Some(TrackingPath::ElbowOnly) if d0.max(r0) > 0.0 => {
+                if (dp - d0).abs() > TOL || (dr - r0).abs() > TOL {
+                    return Err(format!(
+                        "elbow-only tracking changed the errors: {d0} → {dp} m, {r0} → {dr} rad"
+                    ));
+                }
+            }
+            Some(_) => {}
+            None => return Err("tracking names no path".into()),
+        }
         // On the geodesic: the position on the segment from FK(prev) to the target at some
         // s ∈ [0, 1) (0: the elbow alone moved), the rotation the same fraction of the
         // relative rotation.
-        let from = independent_flange(model, prev);
-        let (d0, r0) = distance(&from, &goal);
         // The fraction from whichever error is larger (FK rounding is ~1e-12 in both).
         let s = if d0 >= r0 {
             (got.0 - from.0).dot(&(goal.0 - from.0)) / (d0 * d0)
@@ -168,11 +191,6 @@ fn check_reply(
         if !(s > -1e-9 && s < 1.0) || off_p > 1e-8 || off_r > 1e-8 {
             return Err(format!(
                 "tracking pose not on the geodesic: s = {s}, {off_p} m, {off_r} rad off"
-            ));
-        }
-        if dp > d0 + TOL || dr > r0 + TOL {
-            return Err(format!(
-                "tracking moved away: {d0} → {dp} m, {r0} → {dr} rad"
             ));
         }
     }

@@ -66,6 +66,27 @@ const TRACK_LENGTH: Real = 0.1;
 /// feasible and the elbow alone moves.
 const ELBOW_ONLY_MIN: Real = 1e-9;
 
+/// Elbow angles sampled over the target's safe set when choosing the end of a joint-space
+/// tracking line ([`TrackingPath::JointLine`]).
+const LINE_GOAL_SAMPLES: usize = 64;
+
+/// Fractions of the speed-limited joint-line step tried, largest first, until one is safe and
+/// grows neither error.
+const LINE_FRACTIONS: [Real; 4] = [1.0, 0.5, 0.25, 0.125];
+
+/// A geodesic tracking advance below this (metres, rotations weighted by [`TRACK_LENGTH`])
+/// lets the joint line compete: whichever shrinks the distance more is commanded.
+const CREEP: Real = 1e-5;
+
+/// The smallest elbow-circle radius a tracking step moves to, as a fraction of the shorter arm
+/// link (dimensionless; a target itself less bent lowers it to its own radius). Tracking toward
+/// a target out of reach would otherwise stretch the arm
+/// to the edge of reach, where the elbow lies on the shoulder–wrist axis, its angle (and so the
+/// continuity of the next step) is undefined, and bending again needs joint rates no limit
+/// allows; staying this bent costs about `TRACK_MIN_RADIUS² · L / 2` of reach (≈ 1 mm on the
+/// iiwa 14).
+const TRACK_MIN_RADIUS: Real = 0.05;
+
 /// Most exact clearances per arc set when a refusal is classified (the search for a
 /// configuration itself uses [`ResolverSettings::fallback_samples`]).
 pub const CLASSIFY_SAMPLES: usize = 64;
@@ -123,6 +144,15 @@ pub struct ResolverSettings {
     /// `lookahead` more periods, so a joint that is about to run into its limit is unloaded
     /// early. Default 4.
     pub speed_lookahead: Real,
+    /// Swing-ahead horizon, seconds (≥ 0; 0 turns it off): when the world's planes move
+    /// between two commands, each is extrapolated at its last velocity (normal and offset
+    /// alike, measured over the last dt) this far ahead, and the elbow is kept inside the
+    /// elbow angles clear of those predicted planes, or moved toward the nearest of them as
+    /// fast as the feasible set allows, so it swings out of the way of a plane closing on it
+    /// before the plane arrives. Only the choice inside the exact feasible set changes: every
+    /// guarantee stays. Where the predicted planes leave no angle, half and then a quarter of
+    /// the horizon are tried. Default 0.3 s.
+    pub swing_horizon: Real,
 }
 
 impl Default for ResolverSettings {
@@ -155,6 +185,7 @@ impl Default for ResolverSettings {
             tracking_samples: 8,
             speed_margin_weight: 1.0,
             speed_lookahead: 4.0,
+            swing_horizon: 0.3,
         }
     }
 }
@@ -275,6 +306,12 @@ impl ResolverSettings {
             self.speed_lookahead >= 0.0,
             "must be ≥ 0",
         )?;
+        check(
+            "swing_horizon",
+            self.swing_horizon,
+            self.swing_horizon >= 0.0,
+            "must be ≥ 0 s",
+        )?;
         self.joint_limits
             .validate()
             .map_err(|_| ResolveError::Setting {
@@ -391,6 +428,26 @@ pub struct Diagnostics {
     /// When the target was not reached: the smallest fraction of the pose geodesic that was
     /// tried and found infeasible (where [`Solution::binding`] was seen).
     pub binding_fraction: Option<Real>,
+    /// How a [`Outcome::Tracking`] step moved (`None` for every other outcome).
+    pub tracking_path: Option<TrackingPath>,
+}
+
+/// How a tracking step moved toward its target. Each kind commands an exact IK solution of the
+/// pose it reports, safe and within every limit over the step's dt, and none increases the
+/// position or the orientation error to the target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TrackingPath {
+    /// A fraction of the pose geodesic from the current flange pose to the target (position on
+    /// the segment, rotation by slerp): both errors shrink by the same factor.
+    Geodesic,
+    /// The elbow alone turned at the current flange pose: neither error changes.
+    ElbowOnly,
+    /// The joints moved along the straight line in joint space toward an exact, safe IK
+    /// solution of the target (the one the joints reach soonest at full speed), as far as the
+    /// speed limits allow: taken where the geodesic cannot move (near a singular
+    /// configuration, or with the elbow on the wrong side of a joint limit), and only when
+    /// neither error grows.
+    JointLine,
 }
 
 /// What stopped a step from reaching its target exactly: the constraint that was binding.
@@ -513,22 +570,33 @@ struct Mode {
     qp: bool,
     /// Classify a failure exactly (sampling the obstacles over the safe set and the window).
     exact: bool,
+    /// Refuse a pose whose elbow circle is smaller than [`TRACK_MIN_RADIUS`] (tracking trials).
+    keep_bent: bool,
 }
 
 /// The final choice at a pose, failures named cheaply.
 const SOLVE: Mode = Mode {
     qp: true,
     exact: false,
+    keep_bent: false,
 };
 /// A tracking trial.
 const PROBE: Mode = Mode {
     qp: false,
     exact: false,
+    keep_bent: true,
+};
+/// Whether where the arm is can be moved from.
+const START: Mode = Mode {
+    qp: false,
+    exact: false,
+    keep_bent: false,
 };
 /// A refusal's exact outcome.
 const EXACT: Mode = Mode {
     qp: true,
     exact: true,
+    keep_bent: false,
 };
 
 /// Why a pose has no configuration this step.
@@ -575,6 +643,13 @@ pub struct Resolver<'m> {
     qps: Vec<((usize, usize), ElbowQp)>,
     state: Option<SessionState>,
     planes_base: Vec<Plane>,
+    /// The previous command's planes (base frame), to measure how they move.
+    planes_prev: Vec<Plane>,
+    /// Per plane, the change of (normal, offset) since the previous command scaled to the
+    /// swing-ahead horizon; empty when the planes stand still (or changed in number).
+    plane_drift: Vec<(Vec3, Real)>,
+    /// Scratch for the predicted planes.
+    planes_ahead: Vec<Plane>,
     pairs: Vec<PairSlope>,
     exact_pairs: Vec<PairClearance>,
     margins: Vec<LinearRow>,
@@ -589,6 +664,12 @@ pub struct Resolver<'m> {
     /// The distance (metres, rotations weighted by [`TRACK_LENGTH`]) the last tracking step
     /// advanced along its geodesic: the first guess of the next.
     advance: Option<Real>,
+    /// The end of the joint-space tracking line: for which target and world version, and the
+    /// configuration (DH angles), `None` inside when the target had no safe one.
+    line_goal: Option<(Pose, u64, Option<JointVector>)>,
+    /// The smallest elbow-circle radius a tracking trial accepts this step, metres: the
+    /// [`TRACK_MIN_RADIUS`] floor, or the target's own radius when that is smaller.
+    bent_floor: Real,
 }
 
 impl std::fmt::Debug for Resolver<'_> {
@@ -698,6 +779,9 @@ impl<'m> Resolver<'m> {
             qps: Vec::new(),
             state: None,
             planes_base: Vec::new(),
+            planes_prev: Vec::new(),
+            plane_drift: Vec::new(),
+            planes_ahead: Vec::new(),
             pairs: Vec::with_capacity(64),
             exact_pairs: Vec::with_capacity(64),
             margins: Vec::with_capacity(64),
@@ -707,6 +791,8 @@ impl<'m> Resolver<'m> {
             last_target: None,
             ahead: None,
             advance: None,
+            line_goal: None,
+            bent_floor: 0.0,
             settings,
         })
     }
@@ -747,11 +833,79 @@ impl<'m> Resolver<'m> {
 
     /// The world's planes in the base frame, recomputed every step into a reused buffer (a
     /// cache keyed on the version alone confused two worlds built with the same version).
-    fn map_planes(&mut self, world: &World) {
+    fn map_planes(&mut self, world: &World, dt: Real) {
+        std::mem::swap(&mut self.planes_base, &mut self.planes_prev);
         self.planes_base.clear();
         let wb = self.model.world_from_base();
         self.planes_base
             .extend(world.planes().iter().map(|p| plane_in_base(p, wb)));
+        // How the planes move, scaled to the horizon (a plane that jumps by more than it could
+        // plausibly travel, e.g. a world replaced, is still extrapolated: the prediction only
+        // steers the choice inside the exact feasible set).
+        self.plane_drift.clear();
+        let k = self.settings.swing_horizon / dt;
+        if k > 0.0 && self.planes_prev.len() == self.planes_base.len() && self.state.is_some() {
+            let moved = self
+                .planes_base
+                .iter()
+                .zip(&self.planes_prev)
+                .any(|(a, b)| a != b);
+            if moved {
+                self.plane_drift.extend(
+                    self.planes_base
+                        .iter()
+                        .zip(&self.planes_prev)
+                        .map(|(a, b)| {
+                            ((a.normal() - b.normal()) * k, (a.offset() - b.offset()) * k)
+                        }),
+                );
+            }
+        }
+    }
+
+    /// The elbow angles at the pose of `ctx` clear of the planes predicted `fraction` of the
+    /// swing-ahead horizon ahead and inside `joints`; `None` when the planes stand still.
+    fn predicted_safe(
+        &mut self,
+        ctx: &PoseContext,
+        joints: &ArcSet,
+        fraction: Real,
+    ) -> Option<ArcSet> {
+        if self.plane_drift.is_empty() {
+            return None;
+        }
+        self.planes_ahead.clear();
+        for (p, (dn, dd)) in self.planes_base.iter().zip(&self.plane_drift) {
+            // A predicted normal that degenerates (a plane turning over) is left out.
+            if let Ok(q) = Plane::new(p.normal() + dn * fraction, p.offset() + dd * fraction) {
+                self.planes_ahead.push(q);
+            }
+        }
+        match plane_safe_arcs(
+            self.model,
+            &ctx.circle,
+            ctx.tool,
+            &self.planes_ahead,
+            self.settings.safety_distance,
+        ) {
+            Ok(PlaneArcs::Arcs(set)) => Some(set.intersection(joints)),
+            _ => Some(ArcSet::empty()),
+        }
+    }
+
+    /// Where the swing-ahead wants the elbow (see [`ResolverSettings::swing_horizon`]): the
+    /// angles clear of the predicted planes over the longest of the horizon, half of it and a
+    /// quarter of it that leaves any; `None` when the planes stand still or no prediction
+    /// leaves an angle.
+    fn swing_goal(&mut self, ctx: &PoseContext, joints: &ArcSet) -> Option<ArcSet> {
+        for fraction in [1.0, 0.5, 0.25] {
+            let set = self.predicted_safe(ctx, joints, fraction)?;
+            if set.is_empty() {
+                continue;
+            }
+            return Some(set);
+        }
+        None
     }
 
     fn hold(
@@ -1027,6 +1181,9 @@ impl<'m> Resolver<'m> {
             return fail(Outcome::Unreachable, Binding::Reach);
         };
         let circle = target.circle;
+        if mode.keep_bent && circle.radius < self.bent_floor {
+            return fail(Outcome::Unreachable, Binding::Reach);
+        }
         let tool = (pose * model.flange_from_tool()).translation.vector;
 
         // 2. Planes (exact), and the fixed points.
@@ -1236,21 +1393,66 @@ impl<'m> Resolver<'m> {
 
         // 5. The angle: the QP's choice in the feasible arc holding α_c (or the nearest), or
         // that nearest angle itself; then the independent check, then a search of the whole
-        // feasible set (current elbow first, then nearest to the first choice).
-        let anchor = feasible
+        // feasible set (current elbow first, then nearest to the first choice). With planes
+        // moving, the choice is narrowed to the angles clear of them one horizon ahead, or,
+        // when none of those is feasible yet, made the feasible angle nearest to them.
+        let swing = match &safe {
+            Some(sf) if mode.qp && !self.plane_drift.is_empty() => {
+                // Only what the elbow can reach without leaving today's safe set: the safe arc
+                // holding it (when the prediction leaves nothing there, anywhere).
+                let here = sf
+                    .nearest(alpha_c)
+                    .and_then(|a| sf.arc_containing(a))
+                    .map_or_else(|| sf.clone(), |(a, b)| ArcSet::arc(a, b));
+                let joints = diag.joint_arcs.intersection(&here);
+                match self.swing_goal(&ctx, &joints) {
+                    Some(g) => Some(g),
+                    None => {
+                        let joints = diag.joint_arcs.clone();
+                        self.swing_goal(&ctx, &joints)
+                    }
+                }
+            }
+            _ => None,
+        };
+        let (narrowed, toward) = match swing {
+            Some(goal) => {
+                let g = feasible.intersection(&goal);
+                if g.is_empty() {
+                    (
+                        None,
+                        goal.nearest(alpha_c).and_then(|a| feasible.nearest(a)),
+                    )
+                } else {
+                    (Some(g), None)
+                }
+            }
+            None => (None, None),
+        };
+        if let Some(first_choice) = toward {
+            if let Some(found) = self.check(world, &ctx, first_choice) {
+                return Ok(Ok(found));
+            }
+            diag.used_fallback = true;
+            if let Some(found) = self.search(world, &ctx, &feasible, first_choice, samples) {
+                return Ok(Ok(found));
+            }
+        }
+        let choice_set = narrowed.as_ref().unwrap_or(&feasible);
+        let anchor = choice_set
             .nearest(alpha_c)
             .expect("the feasible set is not empty");
-        let arc = feasible
+        let arc = choice_set
             .arc_containing(anchor)
             .expect("the anchor is in the feasible set");
         diag.chosen_arc = Some(arc);
         let d0 = angle_diff(anchor, alpha_c);
-        let (mut lo, mut hi) = if feasible.is_full() {
+        let (mut lo, mut hi) = if choice_set.is_full() {
             (d0 - PI, d0 + PI)
         } else {
             (d0 - ccw(arc.0, anchor), d0 + ccw(anchor, arc.1))
         };
-        if hi - lo > 2.0 * ARC_INSET && !feasible.is_full() {
+        if hi - lo > 2.0 * ARC_INSET && !choice_set.is_full() {
             lo += ARC_INSET;
             hi -= ARC_INSET;
         }
@@ -1568,7 +1770,7 @@ impl<'m> Resolver<'m> {
             // Continuity, rate and speeds from where the robot is, not where it was told to be.
             self.seed(&q, self.state.map_or(world.version(), |s| s.world_version));
         }
-        self.map_planes(world);
+        self.map_planes(world, dt);
         let h = self.settings.speed_lookahead;
         self.ahead = match self.last_target.replace(base_from_flange) {
             Some(prev) if h > 0.0 && self.settings.speed_margin_weight > 0.0 => {
@@ -1618,6 +1820,9 @@ impl<'m> Resolver<'m> {
         // is, then bisection. The first probe is a guess from the previous step's advance (a
         // guess only: the bracket decides).
         let start = forward_kinematics(self.model, &state.q);
+        let floor = TRACK_MIN_RADIUS * self.model.d_se().min(self.model.d_ew());
+        self.bent_floor = IkTarget::new(self.model, &base_from_flange)
+            .map_or(floor, |t| t.circle.radius.min(floor));
         let (d_p, d_r) = pose_error(&start, &base_from_flange);
         let dist = d_p + TRACK_LENGTH * d_r;
         let mut s = match self.advance {
@@ -1632,7 +1837,7 @@ impl<'m> Resolver<'m> {
             &start,
             dt,
             preferred_alpha,
-            PROBE,
+            START,
             self.settings.tracking_samples,
             &mut scratch,
         )? {
@@ -1696,6 +1901,36 @@ impl<'m> Resolver<'m> {
                 0.5 * (lo + hi)
             };
         }
+        // Where the geodesic cannot move, or only creeps (a singular configuration ahead, the
+        // elbow on the wrong side of a joint limit), the joint-space line toward an exact IK
+        // solution of the target competes: whichever shrinks the distance more is commanded.
+        let geodesic_advance = best.as_ref().map(|(s, _)| s * dist);
+        if geodesic_advance.is_none_or(|a| a < CREEP)
+            && let Some((found, pose, alpha_c)) =
+                self.joint_line(world, &base_from_flange, dt, &state)
+        {
+            let (p, r) = pose_error(&pose, &base_from_flange);
+            let advance = dist - (p + TRACK_LENGTH * r);
+            if advance > MIN_ADVANCE && geodesic_advance.is_none_or(|g| advance > g) {
+                let ldiag = Diagnostics {
+                    world_version: world.version(),
+                    joint_margins: [Real::NAN; 7],
+                    binding_fraction: Some(hi),
+                    continuity_angle: Some(alpha_c),
+                    tracking_path: Some(TrackingPath::JointLine),
+                    ..Diagnostics::default()
+                };
+                return Ok(self.commit(
+                    Outcome::Tracking,
+                    found,
+                    &pose,
+                    &base_from_flange,
+                    Some(binding),
+                    chose_start,
+                    ldiag,
+                ));
+            }
+        }
         if best.is_none() {
             // Nothing along the geodesic moves: the elbow alone may still (the pose stays, so
             // no error grows), with the QP's speed margins toward the target steering it out
@@ -1721,6 +1956,7 @@ impl<'m> Resolver<'m> {
             if let Ok(found) = r?
                 && angle_diff(found.alpha, state.alpha).abs() > ELBOW_ONLY_MIN
             {
+                sdiag.tracking_path = Some(TrackingPath::ElbowOnly);
                 return Ok(self.commit(
                     Outcome::Tracking,
                     found,
@@ -1749,6 +1985,7 @@ impl<'m> Resolver<'m> {
             world_version: world.version(),
             joint_margins: [Real::NAN; 7],
             binding_fraction: Some(hi),
+            tracking_path: Some(TrackingPath::Geodesic),
             ..Diagnostics::default()
         };
         let found = match self.evaluate(
@@ -1773,6 +2010,175 @@ impl<'m> Resolver<'m> {
             chose_start,
             tdiag,
         ))
+    }
+
+    /// The end of the joint-space tracking line for `target`: over the target's safe elbow
+    /// angles on the session's branch (planes ∩ joint limits, sampled, each IK solution
+    /// checked for its limits and exact clearance), the one the joints reach soonest from `q`
+    /// at full speed. Cached per target and world version.
+    fn line_goal(&mut self, world: &World, target: &Pose, q: &JointVector) -> Option<JointVector> {
+        if let Some((t, v, goal)) = &self.line_goal
+            && t == target
+            && *v == world.version()
+        {
+            return *goal;
+        }
+        let goal = self.find_line_goal(world, target, q);
+        self.line_goal = Some((*target, world.version(), goal));
+        goal
+    }
+
+    fn find_line_goal(
+        &mut self,
+        world: &World,
+        target: &Pose,
+        q: &JointVector,
+    ) -> Option<JointVector> {
+        let model = self.model;
+        let ik = IkTarget::new(model, target).ok()?;
+        let tool = (target * model.flange_from_tool()).translation.vector;
+        let Ok(PlaneArcs::Arcs(planes)) = plane_safe_arcs(
+            model,
+            &ik.circle,
+            tool,
+            &self.planes_base,
+            self.settings.safety_distance,
+        ) else {
+            return None;
+        };
+        let branch = Branch::of(q);
+        let joints = joint_limit_arcs(model, &ik, branch, &self.settings.joint_limits).ok()?;
+        let safe = planes.intersection(&joints);
+        if safe.is_empty() {
+            return None;
+        }
+        let v = model.velocity_limits();
+        let total = safe.width().max(1e-300);
+        let mut best: Option<(Real, JointVector)> = None;
+        for (s0, e0) in safe.arcs() {
+            let (s1, e1) = if e0 - s0 > 2.0 * ARC_INSET {
+                (s0 + ARC_INSET, e0 - ARC_INSET)
+            } else {
+                (s0, e0)
+            };
+            let n = ((LINE_GOAL_SAMPLES as Real * (e1 - s1) / total).ceil() as usize).max(1);
+            for k in 0..n {
+                let a = s1 + (e1 - s1) * (k as Real + 0.5) / n as Real;
+                let sol = ik.solve_branch(model, a, branch).q;
+                if !model.within_limits(&sol) {
+                    continue;
+                }
+                let time = (0..7)
+                    .map(|j| (sol[j] - q[j]).abs() / v[j])
+                    .fold(0.0, Real::max);
+                if best.as_ref().is_some_and(|(t, _)| *t <= time) {
+                    continue;
+                }
+                let c = self.exact_min_clearance(world, &ik.circle, a, &tool);
+                if c.is_some_and(|c| c.value < self.settings.safety_distance) {
+                    continue;
+                }
+                best = Some((time, sol));
+            }
+        }
+        best.map(|(_, q)| q)
+    }
+
+    /// One step along the straight joint-space line from the session's configuration toward
+    /// [`Resolver::line_goal`], at the largest of [`LINE_FRACTIONS`] of the speed-limited step
+    /// that passes: the pose commanded takes the line's flange position and rotation (each
+    /// only where it does not grow that error), and its exact IK solution at the line's elbow
+    /// point, inside the α-rate window, clear of the planes and obstacles and within every
+    /// limit, is what moves. Returns the configuration, the pose it reaches and its continuity
+    /// angle.
+    fn joint_line(
+        &mut self,
+        world: &World,
+        target: &Pose,
+        dt: Real,
+        state: &SessionState,
+    ) -> Option<(Found, Pose, Real)> {
+        let model = self.model;
+        let goal = self.line_goal(world, target, &state.q)?;
+        let v = model.velocity_limits();
+        let dq = goal - state.q;
+        let full = (0..7)
+            .map(|j| {
+                if dq[j] == 0.0 {
+                    1.0
+                } else {
+                    // Just inside the limit, so rounding never takes a joint past it.
+                    v[j] * dt * (1.0 - 1e-9) / dq[j].abs()
+                }
+            })
+            .fold(1.0, Real::min);
+        let start = forward_kinematics(model, &state.q);
+        let (p0, r0) = pose_error(&start, target);
+        let rate = self.settings.alpha_rate * dt;
+        for f in LINE_FRACTIONS {
+            let q_line = state.q + dq * (full * f);
+            // The pose commanded takes the line's position and rotation each only where it
+            // does not grow that error (else the current one), so a line that turns the flange
+            // away from a target it already faces still moves it closer.
+            let line = forward_kinematics(model, &q_line);
+            let (p1, r1) = pose_error(&line, target);
+            let position = if p1 <= p0 {
+                line.translation
+            } else {
+                start.translation
+            };
+            let rotation = if r1 <= r0 {
+                line.rotation
+            } else {
+                start.rotation
+            };
+            if p1 > p0 && r1 > r0 {
+                continue;
+            }
+            let pose = Pose::from_parts(position, rotation);
+            let Ok(ik) = IkTarget::new(model, &pose) else {
+                continue;
+            };
+            let elbow = crate::kinematics::arm_points(model, &q_line).elbow;
+            let (Some(alpha), Some(alpha_c)) =
+                (ik.circle.angle_of(&elbow), ik.circle.angle_of(&state.elbow))
+            else {
+                continue;
+            };
+            // Exactly what `commit` will report (errors recomputed from the pose itself).
+            let (p2, r2) = pose_error(&pose, target);
+            if p2 > p0 || r2 > r0 {
+                continue;
+            }
+            if angle_diff(alpha, alpha_c).abs() > rate {
+                continue;
+            }
+            let tool = (pose * model.flange_from_tool()).translation.vector;
+            match plane_safe_arcs(
+                model,
+                &ik.circle,
+                tool,
+                &self.planes_base,
+                self.settings.safety_distance,
+            ) {
+                Ok(PlaneArcs::Arcs(set)) if set.contains_within(alpha, 0.0) => {}
+                _ => continue,
+            }
+            let ctx = PoseContext {
+                target: ik,
+                circle: ik.circle,
+                tool,
+                branch: state.branch,
+                alpha_c,
+                from: Some(state.q),
+                dt,
+            };
+            // The configuration commanded is the IK solution at (pose, α), re-checked.
+            if let Some(found) = self.check(world, &ctx, alpha) {
+                return Some((found, pose, alpha_c));
+            }
+        }
+        None
     }
 
     /// The exact outcome of a refused target (the classification a tracking step skips),
