@@ -80,6 +80,19 @@ enum Command {
     /// Load-test a server's Teleoperate stream: N streams at f Hz; RTT quantiles, throughput,
     /// missing and out-of-order replies.
     BenchClient(BenchArgs),
+    /// Write the live view as one self-contained HTML page that plays back `path`, `resolve` and
+    /// `demo` CSV files of the robot (in the world, if given) with a time slider, no server
+    /// needed.
+    View {
+        #[command(flatten)]
+        robot: RobotArgs,
+        /// World file (TOML, world frame) to draw.
+        #[arg(long)]
+        world: Option<PathBuf>,
+        /// The HTML file to write.
+        #[arg(long, default_value = "view.html")]
+        out: PathBuf,
+    },
     /// Reproduce an experiment: `paper` runs the paper's §IV simulation.
     Demo {
         /// Which demo (only `paper`).
@@ -131,9 +144,17 @@ struct ServeArgs {
     /// Keep worlds in memory only: nothing is read from or written to disk.
     #[arg(long)]
     ephemeral: bool,
+    /// A store shared by a fleet of servers, `redis://[:password@]host:port/db` (overrides
+    /// `[store] url`): worlds and command leases live there instead of on local disk.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["ephemeral", "data_dir"])]
+    store: Option<String>,
     /// Serve Prometheus metrics on this address (`host:port`, `GET /metrics`); off by default.
     #[arg(long, value_name = "ADDR")]
     metrics_addr: Option<String>,
+    /// Serve the live view in a browser on this address (`host:port`; overrides the
+    /// configuration's `[web] addr`); off by default. Prints `web view on http://HOST:PORT/`.
+    #[arg(long, value_name = "ADDR")]
+    web_addr: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -196,6 +217,18 @@ struct BenchArgs {
     /// after it the work stopped).
     #[arg(long, requires = "background")]
     background_deadline_ms: Option<u64>,
+    /// Live-view viewers while the streams run, each polling `/api/live` of --web-addr at
+    /// 30 Hz as an open page does.
+    #[arg(
+        long,
+        default_value_t = 0,
+        conflicts_with = "unary",
+        requires = "web_addr"
+    )]
+    viewers: usize,
+    /// With --viewers: the server's live-view address (`serve --web-addr`), `host:port`.
+    #[arg(long)]
+    web_addr: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -298,6 +331,27 @@ fn run(args: Args) -> Result<(), String> {
             .map_err(|e| e.to_string())
         }
         Command::Serve(a) => serve(a),
+        Command::View { robot, world, out } => {
+            let cat = catalogue(robot.config.as_ref())?;
+            let model = cat.get(&robot.robot).map_err(|e| e.to_string())?;
+            let world = match &world {
+                Some(p) => {
+                    let f = load_world_file(p).map_err(|e| e.to_string())?;
+                    let name = p
+                        .file_stem()
+                        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+                    Some(elbowroom::web::scene::world_json(&name, &f.world))
+                }
+                None => None,
+            };
+            let page = elbowroom::web::page::offline_page(
+                &elbowroom::web::scene::robot_json(model),
+                world.as_ref(),
+            );
+            std::fs::write(&out, page).map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
         Command::BenchClient(a) => bench_client(a),
         Command::Demo { name: _, out } => {
             use std::io::Write as _;
@@ -396,7 +450,24 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             format!("tokens [{}]", token_names.join(", "))
         }
     );
-    let service = if a.ephemeral || file.store.ephemeral == Some(true) {
+    let shared_url = a.store.clone().or(file.store.url.clone());
+    let service = if let Some(url) = shared_url.filter(|_| !a.ephemeral && a.data_dir.is_none()) {
+        let ttl = file.store.lease_ttl.unwrap_or(2.0);
+        if !(0.2..=60.0).contains(&ttl) {
+            return Err(format!("[store] lease_ttl: {ttl} s, must be 0.2 – 60"));
+        }
+        let ttl = std::time::Duration::from_secs_f64(ttl);
+        let store =
+            elbowroom::service::shared::RedisStore::open(&url).map_err(|e| e.to_string())?;
+        let leases = elbowroom::access::shared_lease::SharedLeases::open(&url, ttl)?;
+        Service::with_stores(
+            cat,
+            config,
+            std::sync::Arc::new(store),
+            std::sync::Arc::new(leases),
+        )
+        .map_err(|e| e.to_string())?
+    } else if a.ephemeral || file.store.ephemeral == Some(true) {
         Service::new(cat, config)
     } else {
         let dir = match a.data_dir.or(file.store.dir.clone()) {
@@ -429,17 +500,39 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         None => "worlds in memory only (--ephemeral)".to_owned(),
     };
     let metrics_addr = a.metrics_addr.clone();
+    let web_addr = a.web_addr.clone().or(file.web.addr.clone());
     let rt = runtime(a.workers)?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&addr)
             .await
             .map_err(|e| format!("bind {addr}: {e}"))?;
         let bound = listener.local_addr().map_err(|e| e.to_string())?;
+        let web = match &web_addr {
+            Some(w) => {
+                let l = tokio::net::TcpListener::bind(w)
+                    .await
+                    .map_err(|e| format!("bind --web-addr {w}: {e}"))?;
+                let at = l.local_addr().map_err(|e| e.to_string())?;
+                Some((l, at))
+            }
+            None => None,
+        };
         {
             use std::io::Write as _;
             let mut out = std::io::stdout().lock();
             writeln!(out, "listening on {bound}").map_err(|e| e.to_string())?;
+            if let Some((_, at)) = &web {
+                writeln!(out, "web view on http://{at}/").map_err(|e| e.to_string())?;
+            }
             out.flush().map_err(|e| e.to_string())?;
+        }
+        if let Some((l, at)) = web {
+            tracing::info!(%at, "live view on http://{at}/");
+            // Watching starts before the first session can: the gRPC server is not serving yet.
+            service.enable_web();
+            let s = service.clone();
+            // Ends with the process, after the gRPC server has drained.
+            tokio::spawn(async move { s.serve_web(l, std::future::pending()).await });
         }
         match &tls_files {
             Some((cert, key)) => tracing::info!(
@@ -518,6 +611,7 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
                 .background_deadline_ms
                 .map(std::time::Duration::from_millis),
         }),
+        viewers: (a.viewers > 0).then(|| (a.viewers, a.web_addr.clone().unwrap_or_default())),
     };
     let rt = runtime(a.workers)?;
     if a.unary {

@@ -49,6 +49,11 @@
 //! [store]                         # where worlds are kept (durable; changes survive restarts)
 //! dir = "data"                    # default: the platform's local data directory
 //! # ephemeral = true              # memory only
+//! # url = "redis://127.0.0.1:6379/0"  # a fleet's shared store: worlds and command leases
+//! # lease_ttl = 2.0               # seconds a shared command lease lives without renewal
+//!
+//! [web]                           # the live view in a browser; none: off
+//! addr = "127.0.0.1:8080"         # same tokens as gRPC, read-only (`use`)
 //!
 //! [tls]                           # both or neither; none: plaintext
 //! cert = "server.pem"             # PEM certificate chain, leaf first
@@ -98,6 +103,17 @@ pub struct ServeFile {
     /// Where worlds are kept.
     #[serde(default)]
     pub store: StoreFile,
+    /// The live view.
+    #[serde(default)]
+    pub web: WebFile,
+}
+
+/// `[web]`: the live view in a browser.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WebFile {
+    /// Its listen address, `host:port` (port 0 picks a free one); none: no live view.
+    pub addr: Option<String>,
 }
 
 /// `[store]`: the world store.
@@ -108,6 +124,12 @@ pub struct StoreFile {
     pub dir: Option<PathBuf>,
     /// `true`: worlds in memory only.
     pub ephemeral: Option<bool>,
+    /// A shared store (`redis://…`) for a fleet of servers: worlds and command leases.
+    pub url: Option<String>,
+    /// Seconds a shared command lease lives without renewal (default 2; at least 0.2). Its
+    /// holder renews it every quarter of that and stops commanding after three quarters
+    /// without a renewal; a take-over completes within about a quarter.
+    pub lease_ttl: Option<f64>,
 }
 
 /// `[tls]`: PEM files of the server's identity; both or neither.
