@@ -22,7 +22,7 @@
 
 use std::time::Instant;
 
-use elbowroom::kinematics::{arm_points, forward_kinematics};
+use elbowroom::kinematics::{Branch, IkTarget, arm_points, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::redundancy::{Command, Outcome, Plane, Resolver, ResolverSettings, pose_error};
 use elbowroom::robot::{ArmModel, preset};
@@ -82,6 +82,9 @@ struct Family {
     catch_up_ms: Vec<Real>,
     min_ms: Vec<Real>,
     never: usize,
+    /// Sessions never exact again whose final target has no safe configuration on the seed's
+    /// branch at all (no resolver could be exact there).
+    never_unreachable: usize,
     times_us: Vec<Real>,
     v_limits: usize,
     v_speed: usize,
@@ -100,6 +103,12 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
     let mut exact_at = None;
     let mut tail: std::collections::BTreeMap<String, usize> = Default::default();
     let mut last_err = (0.0, 0.0);
+    let end_safe = safe_at(
+        arm,
+        s.worlds.last().unwrap(),
+        s.targets.last().unwrap(),
+        Branch::of(&s.q0),
+    );
     for (k, target) in s.targets.iter().enumerate() {
         let world = &s.worlds[k.min(s.worlds.len() - 1)];
         let t0 = Instant::now();
@@ -172,14 +181,97 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
             fam.min_ms.push(t * 1e3);
         }
         _ => {
-            fam.never += 1;
+            if end_safe {
+                fam.never += 1;
+            } else {
+                fam.never_unreachable += 1;
+            }
             fam.why.push(format!(
-                "ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
+                "{}ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
+                if end_safe {
+                    ""
+                } else {
+                    "(final target has no safe configuration) "
+                },
                 last_err.0 * 1e3,
                 last_err.1 * 1e3
             ));
         }
     }
+}
+
+/// Whether `pose` has a configuration on `branch` within the position limits and clear of
+/// `world` (720 elbow angles sampled, each re-checked with the bench's own FK and capsules).
+fn safe_at(arm: &ArmModel, world: &World, pose: &Pose, branch: Branch) -> bool {
+    let Ok(t) = IkTarget::new(arm, pose) else {
+        return false;
+    };
+    (0..720).any(|k| {
+        let q = t
+            .solve_branch(arm, -PI + 2.0 * PI * k as Real / 720.0, branch)
+            .q;
+        arm.within_limits(&q)
+            && (forward_kinematics(arm, &q).translation.vector - pose.translation.vector).norm()
+                < 1e-9
+            && clear(arm, world, &q, ResolverSettings::default().safety_distance)
+    })
+}
+
+/// Whether the elbow can escape the closing walls of `worlds` at all at the fixed `pose`: the
+/// elbow angles reachable from the seed's, one α-rate step per period (grid of that step),
+/// inside the position limits and clear of each period's planes, stay non-empty to the end. A
+/// relaxation (joint speeds are not modelled): a session that fails it has no safe
+/// continuation whatever the resolver does.
+fn escape_exists(arm: &ArmModel, worlds: &[World], pose: &Pose, q0: &JointVector) -> bool {
+    let Ok(t) = IkTarget::new(arm, pose) else {
+        return false;
+    };
+    let step = ResolverSettings::default().alpha_rate * DT;
+    let n = (2.0 * PI / step).ceil() as usize;
+    let branch = Branch::of(q0);
+    let rr = arm.link_radii();
+    let wb = arm.world_from_base();
+    let tool = (pose * arm.flange_from_tool()).translation.vector;
+    // Per grid angle: the world points of shoulder, elbow, wrist, tool, or None outside the
+    // position limits.
+    let pts: Vec<Option<[Vec3; 4]>> = (0..n)
+        .map(|k| {
+            let q = t
+                .solve_branch(arm, -PI + 2.0 * PI * k as Real / n as Real, branch)
+                .q;
+            if !arm.within_limits(&q) {
+                return None;
+            }
+            let p = arm_points(arm, &q);
+            let w = |v: Vec3| (wb * nalgebra::Point3::from(v)).coords;
+            Some([w(p.shoulder), w(p.elbow), w(p.wrist), w(tool)])
+        })
+        .collect();
+    let safety = ResolverSettings::default().safety_distance;
+    let clear_of = |world: &World, k: usize| {
+        pts[k].is_some_and(|[s, e, w, tl]| {
+            world.planes().iter().all(|pl| {
+                [(s, e, rr.upper_arm), (e, w, rr.forearm), (w, tl, rr.hand)]
+                    .iter()
+                    .all(|(a, b, r)| pl.signed_distance(a).min(pl.signed_distance(b)) >= r + safety)
+            })
+        })
+    };
+    let a0 = elbowroom::kinematics::elbow_angle(arm, q0);
+    let k0 = (((a0 + PI) / (2.0 * PI) * n as Real).round() as usize) % n;
+    let mut reach = vec![false; n];
+    reach[k0] = true;
+    for w in worlds {
+        let prev = reach.clone();
+        for k in 0..n {
+            let near = prev[k] || prev[(k + 1) % n] || prev[(k + n - 1) % n];
+            reach[k] = near && clear_of(w, k);
+        }
+        if !reach.iter().any(|&r| r) {
+            return false;
+        }
+    }
+    true
 }
 
 /// Whether configuration `q` keeps every link capsule `safety` metres clear of every plane and
@@ -245,10 +337,18 @@ fn print(name: &str, f: &mut Family) -> usize {
         } else {
             format!("{:.0} ({:.0})", max(&f.catch_up_ms), max(&f.min_ms))
         },
-        if f.never > 0 {
-            format!("{} of {}", f.never, f.never + f.catch_up_ms.len())
-        } else {
-            "0".into()
+        {
+            let of = f.never + f.catch_up_ms.len();
+            let main = if f.never > 0 {
+                format!("{} of {of}", f.never)
+            } else {
+                format!("0 of {of}")
+            };
+            if f.never_unreachable > 0 {
+                format!("{main} (+{} unreachable)", f.never_unreachable)
+            } else {
+                main
+            }
         },
         f.held,
         pct(&mut f.times_us, 0.5),
@@ -471,19 +571,10 @@ fn main() {
                 w
             })
             .collect();
-        // Only walls that leave a safe configuration at the end on the seed's branch (sampled
-        // elbow angles, re-checked by the bench's own FK and capsules).
-        let last = worlds.last().unwrap();
-        let t = elbowroom::kinematics::IkTarget::new(&arm, &pose).unwrap();
-        let branch = elbowroom::kinematics::Branch::of(&q0);
-        let safe_at_end = (0..720).any(|k| {
-            let q = t
-                .solve_branch(&arm, -PI + 2.0 * PI * k as Real / 720.0, branch)
-                .q;
-            arm.within_limits(&q)
-                && clear(&arm, last, &q, ResolverSettings::default().safety_distance)
-        });
-        if !safe_at_end {
+        // Only walls that leave a safe continuation: the elbow angles reachable at the α rate
+        // inside the position limits and clear of every period's wall never run out (so a safe
+        // configuration exists at the end, and the elbow can get there in time).
+        if !escape_exists(&arm, &worlds, &pose, &q0) {
             continue;
         }
         let s = Scenario {

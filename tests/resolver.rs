@@ -10,7 +10,9 @@ use crate::util::{
 };
 use elbowroom::kinematics::{Branch, IkTarget, arm_points, elbow_angle, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
-use elbowroom::redundancy::{Command, Outcome, Plane, Resolver, ResolverSettings, Solution};
+use elbowroom::redundancy::{
+    Command, Outcome, Plane, Resolver, ResolverSettings, Solution, TrackingPath,
+};
 use elbowroom::robot::{ArmModel, preset};
 use elbowroom::world::{Obstacle, ObstacleShape, World};
 
@@ -792,7 +794,15 @@ fn unreachable_pose_holds_the_last_safe_q() {
         // Tracking (the default): the arm moves toward it, or holds naming why.
         let sol = r.step(&world, &command(far, DT)).unwrap();
         match sol.outcome {
-            Outcome::Tracking => assert!(sol.position_error < 5.0, "{}", model.name()),
+            // Toward it, or, with the arm already stretched toward it (tracking does not stretch
+            // it further into the singular configuration), the elbow alone turned, the error
+            // unchanged.
+            Outcome::Tracking => match sol.diagnostics.tracking_path {
+                Some(TrackingPath::ElbowOnly) => {
+                    assert!((sol.position_error - 5.0).abs() < 1e-9, "{}", model.name())
+                }
+                _ => assert!(sol.position_error < 5.0, "{}", model.name()),
+            },
             Outcome::Unreachable => assert_eq!(sol.q, ok.q),
             other => panic!("{}: {}", model.name(), other.name()),
         }

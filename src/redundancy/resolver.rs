@@ -1419,10 +1419,26 @@ impl<'m> Resolver<'m> {
             Some(goal) => {
                 let g = feasible.intersection(&goal);
                 if g.is_empty() {
-                    (
-                        None,
-                        goal.nearest(alpha_c).and_then(|a| feasible.nearest(a)),
-                    )
+                    // The feasible angle nearest the goal, moved ARC_INSET inside its arc:
+                    // the arc's edge itself may fail the exact check by rounding (a speed
+                    // bound met with equality), and the search would then keep the elbow.
+                    let edge = goal.nearest(alpha_c).and_then(|a| feasible.nearest(a));
+                    let inset = edge.and_then(|e| {
+                        let (a0, a1) = feasible.arc_containing(e)?;
+                        if feasible.is_full() {
+                            return Some(e);
+                        }
+                        let room = 0.5 * ccw(a0, a1);
+                        let d = ARC_INSET.min(room);
+                        Some(if ccw(a0, e) < d {
+                            wrap_angle(a0 + d)
+                        } else if ccw(e, a1) < d {
+                            wrap_angle(a1 - d)
+                        } else {
+                            e
+                        })
+                    });
+                    (None, inset)
                 } else {
                     (Some(g), None)
                 }
@@ -1820,9 +1836,13 @@ impl<'m> Resolver<'m> {
         // is, then bisection. The first probe is a guess from the previous step's advance (a
         // guess only: the bracket decides).
         let start = forward_kinematics(self.model, &state.q);
+        // The floor never exceeds the bend the arm has now or the target's own: only further
+        // stretching below it is refused, so an arm already stretched still moves sideways.
         let floor = TRACK_MIN_RADIUS * self.model.d_se().min(self.model.d_ew());
+        let here = IkTarget::new(self.model, &start).map_or(0.0, |t| t.circle.radius);
         self.bent_floor = IkTarget::new(self.model, &base_from_flange)
-            .map_or(floor, |t| t.circle.radius.min(floor));
+            .map_or(floor, |t| t.circle.radius.min(floor))
+            .min(here);
         let (d_p, d_r) = pose_error(&start, &base_from_flange);
         let dist = d_p + TRACK_LENGTH * d_r;
         let mut s = match self.advance {
@@ -1912,23 +1932,40 @@ impl<'m> Resolver<'m> {
             let (p, r) = pose_error(&pose, &base_from_flange);
             let advance = dist - (p + TRACK_LENGTH * r);
             if advance > MIN_ADVANCE && geodesic_advance.is_none_or(|g| advance > g) {
-                let ldiag = Diagnostics {
+                let mut ldiag = Diagnostics {
                     world_version: world.version(),
                     joint_margins: [Real::NAN; 7],
-                    binding_fraction: Some(hi),
                     continuity_angle: Some(alpha_c),
-                    tracking_path: Some(TrackingPath::JointLine),
                     ..Diagnostics::default()
                 };
-                return Ok(self.commit(
-                    Outcome::Tracking,
-                    found,
+                // The full evaluation at the line's pose: the diagnostics (safe arcs, joint
+                // arcs) of what is commanded, and the QP's angle there when it passes; else the
+                // line's own configuration, kept only inside the safe arcs it reports.
+                let found = match self.evaluate(
+                    world,
                     &pose,
-                    &base_from_flange,
-                    Some(binding),
-                    chose_start,
-                    ldiag,
-                ));
+                    dt,
+                    preferred_alpha,
+                    SOLVE,
+                    samples,
+                    &mut ldiag,
+                )? {
+                    Ok(f) => Some(f),
+                    Err(_) => ldiag.safe_arcs.contains(found.alpha).then_some(found),
+                };
+                ldiag.binding_fraction = Some(hi);
+                ldiag.tracking_path = Some(TrackingPath::JointLine);
+                if let Some(found) = found {
+                    return Ok(self.commit(
+                        Outcome::Tracking,
+                        found,
+                        &pose,
+                        &base_from_flange,
+                        Some(binding),
+                        chose_start,
+                        ldiag,
+                    ));
+                }
             }
         }
         if best.is_none() {
