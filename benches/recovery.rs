@@ -9,16 +9,22 @@
 //! - (d) a path that leaves the reachable workspace for a stretch and comes back;
 //! - (e) a wall that closes in on the elbow while the flange stands still: the only safe
 //!   continuation is the elbow swinging away ahead of it. The wall stops where the shoulder,
-//!   wrist and tool are still clear of it, and only walls that leave a safe configuration on
-//!   the seed's branch at the end are used.
+//!   wrist and tool are still clear of it, and only walls the elbow can escape are used: an
+//!   elbow that leaves at once, in one direction or the other, as fast as its α rate and every
+//!   joint's speed allow, stays inside the position limits and clear of the wall and ends clear
+//!   of where it stops.
 //!
 //! Per family: the fraction of exact (`ok`) steps, the largest and mean lag (position mm,
 //! orientation mrad), the time from the target stopping to exact again (largest over the
 //! family, ms, with the largest physical lower bound `max_j |Δq_j| / v_j` for the joints' own
 //! motion over that stretch), steps held, per-step time median and p99 (µs, every step
 //! including tracking ones), and violations of joint limits, joint speeds, α rate and clearance
-//! found by an independent re-check of every commanded configuration. With `-- --why`, each
-//! session that never became exact again is listed with what its last 500 steps answered.
+//! found by an independent re-check of every commanded configuration. "Never exact again"
+//! counts the sessions not exact at their end among those whose final target has a safe
+//! configuration on the seed's branch (720 elbow angles sampled, re-checked by the bench's own
+//! FK and capsules); sessions whose final target has none are counted apart ("+n
+//! unreachable"). With `-- --why`, each session that never became exact again is listed with
+//! what its last 500 steps answered.
 
 use std::time::Instant;
 
@@ -217,61 +223,64 @@ fn safe_at(arm: &ArmModel, world: &World, pose: &Pose, branch: Branch) -> bool {
     })
 }
 
-/// Whether the elbow can escape the closing walls of `worlds` at all at the fixed `pose`: the
-/// elbow angles reachable from the seed's, one α-rate step per period (grid of that step),
-/// inside the position limits and clear of each period's planes, stay non-empty to the end. A
-/// relaxation (joint speeds are not modelled): a session that fails it has no safe
-/// continuation whatever the resolver does.
+/// Whether the elbow can escape the closing walls of `worlds` (one per period, each closer than
+/// the last) at the fixed `pose`: on a grid of elbow angles one α-rate step apart, the elbow
+/// leaves the seed's angle in either direction at the fastest its α rate and every joint's
+/// speed allow (each grid step takes `max(Δα / (α_rate·dt), max_j |Δq_j| / (v_j·dt))`
+/// periods, fractions allowed), and must find every angle it passes inside the position limits
+/// and clear of that period's wall, until it reaches one clear of the last wall. As the walls
+/// only close in, leaving as early as possible is the best any resolver can do; the fractional
+/// periods make it a slight relaxation, so a session that fails it has no safe continuation.
 fn escape_exists(arm: &ArmModel, worlds: &[World], pose: &Pose, q0: &JointVector) -> bool {
     let Ok(t) = IkTarget::new(arm, pose) else {
         return false;
     };
-    let step = ResolverSettings::default().alpha_rate * DT;
-    let n = (2.0 * PI / step).ceil() as usize;
+    let rate = ResolverSettings::default().alpha_rate;
+    let n = (2.0 * PI / (rate * DT)).ceil() as usize;
+    let width = 2.0 * PI / n as Real;
     let branch = Branch::of(q0);
     let rr = arm.link_radii();
     let wb = arm.world_from_base();
     let tool = (pose * arm.flange_from_tool()).translation.vector;
-    // Per grid angle: the world points of shoulder, elbow, wrist, tool, or None outside the
-    // position limits.
-    let pts: Vec<Option<[Vec3; 4]>> = (0..n)
-        .map(|k| {
-            let q = t
-                .solve_branch(arm, -PI + 2.0 * PI * k as Real / n as Real, branch)
-                .q;
-            if !arm.within_limits(&q) {
-                return None;
-            }
-            let p = arm_points(arm, &q);
-            let w = |v: Vec3| (wb * nalgebra::Point3::from(v)).coords;
-            Some([w(p.shoulder), w(p.elbow), w(p.wrist), w(tool)])
-        })
-        .collect();
-    let safety = ResolverSettings::default().safety_distance;
-    let clear_of = |world: &World, k: usize| {
-        pts[k].is_some_and(|[s, e, w, tl]| {
-            world.planes().iter().all(|pl| {
-                [(s, e, rr.upper_arm), (e, w, rr.forearm), (w, tl, rr.hand)]
-                    .iter()
-                    .all(|(a, b, r)| pl.signed_distance(a).min(pl.signed_distance(b)) >= r + safety)
-            })
-        })
-    };
     let a0 = elbowroom::kinematics::elbow_angle(arm, q0);
-    let k0 = (((a0 + PI) / (2.0 * PI) * n as Real).round() as usize) % n;
-    let mut reach = vec![false; n];
-    reach[k0] = true;
-    for w in worlds {
-        let prev = reach.clone();
-        for k in 0..n {
-            let near = prev[k] || prev[(k + 1) % n] || prev[(k + n - 1) % n];
-            reach[k] = near && clear_of(w, k);
-        }
-        if !reach.iter().any(|&r| r) {
+    let angle = |k: isize| a0 + k as Real * width;
+    let config = |k: isize| t.solve_branch(arm, angle(k), branch).q;
+    let safety = ResolverSettings::default().safety_distance;
+    let clear_of = |world: &World, q: &JointVector| {
+        if !arm.within_limits(q) {
             return false;
         }
-    }
-    true
+        let p = arm_points(arm, q);
+        let w = |v: Vec3| (wb * nalgebra::Point3::from(v)).coords;
+        let (s, e, wr, tl) = (w(p.shoulder), w(p.elbow), w(p.wrist), w(tool));
+        world.planes().iter().all(|pl| {
+            [(s, e, rr.upper_arm), (e, wr, rr.forearm), (wr, tl, rr.hand)]
+                .iter()
+                .all(|(a, b, r)| pl.signed_distance(a).min(pl.signed_distance(b)) >= r + safety)
+        })
+    };
+    let v = arm.velocity_limits();
+    let last = worlds.last().unwrap();
+    [1isize, -1].iter().any(|&dir| {
+        let (mut k, mut periods, mut q) = (0isize, 0.0, config(0));
+        for _ in 0..n {
+            let w = &worlds[(periods as usize).min(worlds.len() - 1)];
+            if !clear_of(w, &q) {
+                return false;
+            }
+            if clear_of(last, &q) {
+                return true;
+            }
+            let next = config(k + dir);
+            let joints = (0..7)
+                .map(|j| angle_diff(next[j], q[j]).abs() / (v[j] * DT))
+                .fold(1.0, Real::max);
+            periods += joints;
+            k += dir;
+            q = next;
+        }
+        false
+    })
 }
 
 /// Whether configuration `q` keeps every link capsule `safety` metres clear of every plane and
@@ -571,9 +580,8 @@ fn main() {
                 w
             })
             .collect();
-        // Only walls that leave a safe continuation: the elbow angles reachable at the α rate
-        // inside the position limits and clear of every period's wall never run out (so a safe
-        // configuration exists at the end, and the elbow can get there in time).
+        // Only walls that leave a safe continuation: an elbow that leaves at once, as fast as
+        // its α rate and joint speeds allow, stays clear and ends clear of the last wall.
         if !escape_exists(&arm, &worlds, &pose, &q0) {
             continue;
         }

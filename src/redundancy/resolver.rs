@@ -76,7 +76,7 @@ const LINE_FRACTIONS: [Real; 4] = [1.0, 0.5, 0.25, 0.125];
 
 /// A geodesic tracking advance below this (metres, rotations weighted by [`TRACK_LENGTH`])
 /// lets the joint line compete: whichever shrinks the distance more is commanded.
-const CREEP: Real = 1e-5;
+const CREEP: Real = 1e-4;
 
 /// The smallest elbow-circle radius a tracking step moves to, as a fraction of the shorter arm
 /// link (dimensionless; a target itself less bent lowers it to its own radius). Tracking toward
