@@ -8,18 +8,27 @@
 //! - (c) the same at 2.5× with 16 balls placed 3–12 cm from the links along the free-space run;
 //! - (d) a path that leaves the reachable workspace for a stretch and comes back;
 //! - (e) a wall that closes in on the elbow while the flange stands still: the only safe
-//!   continuation is the elbow swinging away ahead of it.
+//!   continuation is the elbow swinging away ahead of it. The wall stops where the shoulder,
+//!   wrist and tool are still clear of it, and only walls the elbow can escape are used: an
+//!   elbow that leaves at once, in one direction or the other, as fast as its α rate and every
+//!   joint's speed allow, stays inside the position limits and clear of the wall and ends clear
+//!   of where it stops.
 //!
 //! Per family: the fraction of exact (`ok`) steps, the largest and mean lag (position mm,
 //! orientation mrad), the time from the target stopping to exact again (largest over the
 //! family, ms, with the largest physical lower bound `max_j |Δq_j| / v_j` for the joints' own
 //! motion over that stretch), steps held, per-step time median and p99 (µs, every step
 //! including tracking ones), and violations of joint limits, joint speeds, α rate and clearance
-//! found by an independent re-check of every commanded configuration.
+//! found by an independent re-check of every commanded configuration. "Never exact again"
+//! counts the sessions not exact at their end among those whose final target has a safe
+//! configuration on the seed's branch (720 elbow angles sampled, re-checked by the bench's own
+//! FK and capsules); sessions whose final target has none are counted apart ("+n
+//! unreachable"). With `-- --why`, each session that never became exact again is listed with
+//! what its last 500 steps answered.
 
 use std::time::Instant;
 
-use elbowroom::kinematics::{arm_points, forward_kinematics};
+use elbowroom::kinematics::{Branch, IkTarget, arm_points, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::redundancy::{Command, Outcome, Plane, Resolver, ResolverSettings, pose_error};
 use elbowroom::robot::{ArmModel, preset};
@@ -79,11 +88,16 @@ struct Family {
     catch_up_ms: Vec<Real>,
     min_ms: Vec<Real>,
     never: usize,
+    /// Sessions never exact again whose final target has no safe configuration on the seed's
+    /// branch at all (no resolver could be exact there).
+    never_unreachable: usize,
     times_us: Vec<Real>,
     v_limits: usize,
     v_speed: usize,
     v_rate: usize,
     v_clear: usize,
+    /// Per session never exact again: what its last 500 steps answered (`--why`).
+    why: Vec<String>,
 }
 
 fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
@@ -93,6 +107,14 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
     let mut prev = s.q0;
     let mut q_at_stop = None;
     let mut exact_at = None;
+    let mut tail: std::collections::BTreeMap<String, usize> = Default::default();
+    let mut last_err = (0.0, 0.0);
+    let end_safe = safe_at(
+        arm,
+        s.worlds.last().unwrap(),
+        s.targets.last().unwrap(),
+        Branch::of(&s.q0),
+    );
     for (k, target) in s.targets.iter().enumerate() {
         let world = &s.worlds[k.min(s.worlds.len() - 1)];
         let t0 = Instant::now();
@@ -121,8 +143,17 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
                 }
             }
         }
+        if k + 500 >= s.targets.len() {
+            let key = format!(
+                "{} {}",
+                sol.outcome.name(),
+                sol.binding.map_or(String::new(), |b| b.to_string())
+            );
+            *tail.entry(key).or_insert(0) += 1;
+        }
         let Some(q) = sol.q else { continue };
         let (dp, dr) = pose_error(&forward_kinematics(arm, &q), target);
+        last_err = (dp, dr);
         fam.lag_mm.push(dp * 1e3);
         fam.lag_mrad.push(dr * 1e3);
         if q != prev {
@@ -139,38 +170,7 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
             {
                 fam.v_rate += 1;
             }
-            let p = arm_points(arm, &q);
-            let tool = (forward_kinematics(arm, &q) * arm.flange_from_tool())
-                .translation
-                .vector;
-            let wb = arm.world_from_base();
-            let (sw, ew, ww, tw) = (
-                wb * nalgebra::Point3::from(p.shoulder),
-                wb * nalgebra::Point3::from(p.elbow),
-                wb * nalgebra::Point3::from(p.wrist),
-                wb * nalgebra::Point3::from(tool),
-            );
-            let links = LinkCapsules::from_points(arm, &p.shoulder, &p.elbow, &p.wrist, &tool);
-            let c = clearance(world.scene(), &links, Real::INFINITY);
-            let radii = arm.link_radii();
-            let planes_ok = world.planes().iter().all(|pl| {
-                [
-                    (sw, ew, radii.upper_arm),
-                    (ew, ww, radii.forearm),
-                    (ww, tw, radii.hand),
-                ]
-                .iter()
-                .all(|(a, b, rad)| {
-                    pl.signed_distance(&a.coords)
-                        .min(pl.signed_distance(&b.coords))
-                        >= rad + settings.safety_distance - 1e-9
-                })
-            });
-            if c.summary
-                .min
-                .is_some_and(|m| m.value < settings.safety_distance - 1e-9)
-                || !planes_ok
-            {
+            if !clear(arm, world, &q, settings.safety_distance - 1e-9) {
                 fam.v_clear += 1;
             }
         }
@@ -186,8 +186,134 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
                 .fold(0.0, Real::max);
             fam.min_ms.push(t * 1e3);
         }
-        _ => fam.never += 1,
+        _ => {
+            if end_safe {
+                fam.never += 1;
+            } else {
+                fam.never_unreachable += 1;
+            }
+            fam.why.push(format!(
+                "{}ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
+                if end_safe {
+                    ""
+                } else {
+                    "(final target has no safe configuration) "
+                },
+                last_err.0 * 1e3,
+                last_err.1 * 1e3
+            ));
+        }
     }
+}
+
+/// Whether `pose` has a configuration on `branch` within the position limits and clear of
+/// `world` (720 elbow angles sampled, each re-checked with the bench's own FK and capsules).
+fn safe_at(arm: &ArmModel, world: &World, pose: &Pose, branch: Branch) -> bool {
+    let Ok(t) = IkTarget::new(arm, pose) else {
+        return false;
+    };
+    (0..720).any(|k| {
+        let q = t
+            .solve_branch(arm, -PI + 2.0 * PI * k as Real / 720.0, branch)
+            .q;
+        arm.within_limits(&q)
+            && (forward_kinematics(arm, &q).translation.vector - pose.translation.vector).norm()
+                < 1e-9
+            && clear(arm, world, &q, ResolverSettings::default().safety_distance)
+    })
+}
+
+/// Whether the elbow can escape the closing walls of `worlds` (one per period, each closer than
+/// the last) at the fixed `pose`: on a grid of elbow angles one α-rate step apart, the elbow
+/// leaves the seed's angle in either direction at the fastest its α rate and every joint's
+/// speed allow (each grid step takes `max(Δα / (α_rate·dt), max_j |Δq_j| / (v_j·dt))`
+/// periods, fractions allowed), and must find every angle it passes inside the position limits
+/// and clear of that period's wall, until it reaches one clear of the last wall. As the walls
+/// only close in, leaving as early as possible is the best any resolver can do; the fractional
+/// periods make it a slight relaxation, so a session that fails it has no safe continuation.
+fn escape_exists(arm: &ArmModel, worlds: &[World], pose: &Pose, q0: &JointVector) -> bool {
+    let Ok(t) = IkTarget::new(arm, pose) else {
+        return false;
+    };
+    let rate = ResolverSettings::default().alpha_rate;
+    let n = (2.0 * PI / (rate * DT)).ceil() as usize;
+    let width = 2.0 * PI / n as Real;
+    let branch = Branch::of(q0);
+    let rr = arm.link_radii();
+    let wb = arm.world_from_base();
+    let tool = (pose * arm.flange_from_tool()).translation.vector;
+    let a0 = elbowroom::kinematics::elbow_angle(arm, q0);
+    let angle = |k: isize| a0 + k as Real * width;
+    let config = |k: isize| t.solve_branch(arm, angle(k), branch).q;
+    let safety = ResolverSettings::default().safety_distance;
+    let clear_of = |world: &World, q: &JointVector| {
+        if !arm.within_limits(q) {
+            return false;
+        }
+        let p = arm_points(arm, q);
+        let w = |v: Vec3| (wb * nalgebra::Point3::from(v)).coords;
+        let (s, e, wr, tl) = (w(p.shoulder), w(p.elbow), w(p.wrist), w(tool));
+        world.planes().iter().all(|pl| {
+            [(s, e, rr.upper_arm), (e, wr, rr.forearm), (wr, tl, rr.hand)]
+                .iter()
+                .all(|(a, b, r)| pl.signed_distance(a).min(pl.signed_distance(b)) >= r + safety)
+        })
+    };
+    let v = arm.velocity_limits();
+    let last = worlds.last().unwrap();
+    [1isize, -1].iter().any(|&dir| {
+        let (mut k, mut periods, mut q) = (0isize, 0.0, config(0));
+        for _ in 0..n {
+            let w = &worlds[(periods as usize).min(worlds.len() - 1)];
+            if !clear_of(w, &q) {
+                return false;
+            }
+            if clear_of(last, &q) {
+                return true;
+            }
+            let next = config(k + dir);
+            let joints = (0..7)
+                .map(|j| angle_diff(next[j], q[j]).abs() / (v[j] * DT))
+                .fold(1.0, Real::max);
+            periods += joints;
+            k += dir;
+            q = next;
+        }
+        false
+    })
+}
+
+/// Whether configuration `q` keeps every link capsule `safety` metres clear of every plane and
+/// obstacle of `world` (the bench's own re-check, from FK and the capsules).
+fn clear(arm: &ArmModel, world: &World, q: &JointVector, safety: Real) -> bool {
+    let p = arm_points(arm, q);
+    let tool = (forward_kinematics(arm, q) * arm.flange_from_tool())
+        .translation
+        .vector;
+    let wb = arm.world_from_base();
+    let (sw, ew, ww, tw) = (
+        wb * nalgebra::Point3::from(p.shoulder),
+        wb * nalgebra::Point3::from(p.elbow),
+        wb * nalgebra::Point3::from(p.wrist),
+        wb * nalgebra::Point3::from(tool),
+    );
+    let links = LinkCapsules::from_points(arm, &p.shoulder, &p.elbow, &p.wrist, &tool);
+    let c = clearance(world.scene(), &links, Real::INFINITY);
+    let radii = arm.link_radii();
+    let planes_ok = world.planes().iter().all(|pl| {
+        [
+            (sw, ew, radii.upper_arm),
+            (ew, ww, radii.forearm),
+            (ww, tw, radii.hand),
+        ]
+        .iter()
+        .all(|(a, b, rad)| {
+            pl.signed_distance(&a.coords)
+                .min(pl.signed_distance(&b.coords))
+                >= rad + safety
+        })
+    });
+    planes_ok && c.summary.min.is_none_or(|m| m.value >= safety)
 }
 
 fn pct(v: &mut [Real], p: Real) -> Real {
@@ -220,10 +346,18 @@ fn print(name: &str, f: &mut Family) -> usize {
         } else {
             format!("{:.0} ({:.0})", max(&f.catch_up_ms), max(&f.min_ms))
         },
-        if f.never > 0 {
-            format!("{} of {}", f.never, f.never + f.catch_up_ms.len())
-        } else {
-            "0".into()
+        {
+            let of = f.never + f.catch_up_ms.len();
+            let main = if f.never > 0 {
+                format!("{} of {of}", f.never)
+            } else {
+                format!("0 of {of}")
+            };
+            if f.never_unreachable > 0 {
+                format!("{main} (+{} unreachable)", f.never_unreachable)
+            } else {
+                main
+            }
         },
         f.held,
         pct(&mut f.times_us, 0.5),
@@ -233,6 +367,11 @@ fn print(name: &str, f: &mut Family) -> usize {
         f.v_rate,
         f.v_clear,
     );
+    if std::env::args().any(|a| a == "--why") {
+        for w in &f.why {
+            println!("    never exact again: {w}");
+        }
+    }
     f.v_limits + f.v_speed + f.v_rate + f.v_clear
 }
 
@@ -411,9 +550,20 @@ fn main() {
         let e = c.point(elbowroom::kinematics::elbow_angle(&arm, &q0));
         let out = (e - c.center).normalize();
         // The wall's safe side faces the axis; it starts 0.15 m beyond the elbow and stops
-        // 0.3 R short of the axis on the elbow's side.
-        let stop_at = 0.3 * c.radius;
-        if c.radius < 0.15 {
+        // 0.3 R short of the axis on the elbow's side, or 1 cm beyond where the shoulder, the
+        // wrist and the tool (which no elbow angle moves) are just clear of it.
+        let rr = arm.link_radii();
+        let tool = (pose * arm.flange_from_tool()).translation.vector;
+        let fixed = [
+            ((c.shoulder - c.center).dot(&out), rr.upper_arm),
+            ((c.wrist - c.center).dot(&out), rr.forearm.max(rr.hand)),
+            ((tool - c.center).dot(&out), rr.hand),
+        ]
+        .iter()
+        .map(|(x, r)| x + r + ResolverSettings::default().safety_distance)
+        .fold(Real::NEG_INFINITY, Real::max);
+        let stop_at = (0.3 * c.radius).max(fixed + 0.01);
+        if c.radius < 0.15 || stop_at > 0.8 * c.radius {
             continue;
         }
         let start_at = c.radius + 0.15;
@@ -430,6 +580,11 @@ fn main() {
                 w
             })
             .collect();
+        // Only walls that leave a safe continuation: an elbow that leaves at once, as fast as
+        // its α rate and joint speeds allow, stays clear and ends clear of the last wall.
+        if !escape_exists(&arm, &worlds, &pose, &q0) {
+            continue;
+        }
         let s = Scenario {
             q0,
             targets: vec![pose; steps + 1000],
