@@ -180,6 +180,11 @@ pub fn settings(
                 o.speed_lookahead,
                 &mut s.speed_lookahead,
             ),
+            (
+                "options.swing_horizon",
+                o.swing_horizon,
+                &mut s.swing_horizon,
+            ),
         ] {
             if let Some(x) = value {
                 if !(x.is_finite() && x >= 0.0) {
@@ -581,6 +586,42 @@ mod tests {
         let back = pose("p", Some(&pose_out(&q))).unwrap();
         assert!((back.to_homogeneous() - q.to_homogeneous()).norm() < 1e-12);
         assert!((q.rotation.coords[1] - s).abs() < 1e-12, "y stays y");
+    }
+
+    #[test]
+    fn every_resolver_option_reaches_its_setting_and_bad_values_are_named() {
+        let d = ResolverSettings::default();
+        let o = pb::ResolverOptions {
+            safety_distance: Some(0.031),
+            alpha_rate: Some(1.7),
+            speed_margin_weight: Some(0.25),
+            speed_lookahead: Some(2.5),
+            swing_horizon: Some(0.125),
+        };
+        let s = settings(&d, Some(&o)).unwrap();
+        assert_eq!(
+            (
+                s.safety_distance,
+                s.alpha_rate,
+                s.speed_margin_weight,
+                s.speed_lookahead,
+                s.swing_horizon
+            ),
+            (0.031, 1.7, 0.25, 2.5, 0.125)
+        );
+        let none = settings(&d, Some(&pb::ResolverOptions::default())).unwrap();
+        assert_eq!(none.swing_horizon, d.swing_horizon, "unset keeps the default");
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            let e = settings(
+                &d,
+                Some(&pb::ResolverOptions {
+                    swing_horizon: Some(bad),
+                    ..Default::default()
+                }),
+            )
+            .unwrap_err();
+            assert!(e.to_string().starts_with("options.swing_horizon:"), "{e}");
+        }
     }
 
     #[test]
