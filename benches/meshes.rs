@@ -10,7 +10,7 @@
 
 use std::hint::black_box;
 
-use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use criterion::{BatchSize, Criterion, criterion_group};
 use elbowroom::kinematics::{arm_points, base_from_tool, forward_kinematics};
 use elbowroom::math::{JointVector, Pose, Real, Vec3};
 use elbowroom::redundancy::{Command, Outcome, Resolver, ResolverSettings};
@@ -230,5 +230,57 @@ fn meshes(c: &mut Criterion) {
     g.finish();
 }
 
+/// `meshes steps WORLD N` (WORLD one of `mesh_1e3`, `mesh_1e4`, `mesh_1e5`, `mesh_1e6`,
+/// `cloud_1e5`): N resolver steps along the path, without criterion, for instruction counts
+/// under callgrind (run at two N and take the difference per step, so the set-up cancels).
+fn steps(world: &str, n: usize) {
+    let arm = preset("iiwa14").expect("the iiwa14 preset exists");
+    let dt = 0.001;
+    let path = smooth_path(&arm, 4000, dt);
+    let z0 = sheet_height(&arm, &path);
+    let shape = match world {
+        "mesh_1e3" => sheet(1_000, z0),
+        "mesh_1e4" => sheet(10_000, z0),
+        "mesh_1e5" => sheet(100_000, z0),
+        "mesh_1e6" => sheet(1_000_000, z0),
+        "cloud_1e5" => cloud(100_000, z0, 5),
+        other => {
+            eprintln!("meshes steps: unknown world {other:?}");
+            std::process::exit(2);
+        }
+    };
+    let world = World::from_parts(vec![], [Obstacle::new("sheet", shape, Pose::identity())])
+        .expect("the sheet is valid");
+    let mut r = Resolver::new(&arm, ResolverSettings::default()).expect("iiwa14 is valid");
+    let mut ok = 0;
+    for k in 0..n {
+        let sol = r
+            .step(&world, &Command::new(path[k % path.len()].1, dt))
+            .expect("a valid command");
+        ok += usize::from(sol.outcome == Outcome::Ok);
+        black_box(sol);
+    }
+    eprintln!("{ok} of {n} steps Ok");
+}
+
 criterion_group!(benches, meshes);
-criterion_main!(benches);
+
+fn main() {
+    // cargo passes `--bench` to every bench; a first free argument `steps` selects the loop.
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    if args.first().map(String::as_str) == Some("steps") {
+        match (args.get(1), args.get(2).map(|n| n.parse::<usize>())) {
+            (Some(w), Some(Ok(n))) => steps(w, n),
+            _ => {
+                eprintln!("meshes steps WORLD N");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -22,8 +22,8 @@ use crate::redundancy::planes::FixedPoint;
 use crate::redundancy::{ArcSet, Plane, PlaneArcs, Violation, plane_safe_arcs};
 use crate::robot::ArmModel;
 use crate::world::{
-    Link, LinkCapsules, PairClearance, PairSlope, World, clearance_and_slope_into, clearance_into,
-    links_clearance_into, plane_in_base,
+    Link, LinkCapsules, PairClearance, PairSlope, World, clearance_into,
+    links_clearance_and_slope_into, links_clearance_into, plane_in_base,
 };
 
 /// How far inside a safe arc's ends the solution is kept (radians), so that a QP answer on the
@@ -905,16 +905,17 @@ impl<'m> Resolver<'m> {
         if world.scene().is_empty() {
             return;
         }
-        clearance_and_slope_into(
+        // The hand does not move with α; it is checked once per pose instead.
+        links_clearance_and_slope_into(
             world.scene(),
             self.model,
             circle,
             alpha,
             tool,
+            &[Link::UpperArm, Link::Forearm],
             self.settings.influence_distance,
             &mut self.pairs,
         );
-        // The hand does not move with α; it is checked once per pose instead.
         let floor = self
             .settings
             .clearance_cap

@@ -2,7 +2,7 @@
 //! the points of a cloud), and the best-first nearest search the clearance queries run on it.
 //!
 //! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
-//! (21 bits per axis over the set's bounds), cut into buckets of [`BUCKET`] consecutive
+//! (16 bits per axis over the set's bounds), cut into buckets of [`BUCKET`] consecutive
 //! primitives, and the buckets are the leaves (a power of two of them, padded with empty boxes)
 //! of a complete binary tree stored implicitly in pre-order: a node of a subtree of `h` levels
 //! at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is one
@@ -18,7 +18,7 @@
 //! of the query, plus their ancestors: logarithmic in the number of primitives for a query
 //! away from a surface whose triangles are small against that distance.
 
-use crate::math::{Real, Vec3};
+use crate::math::{Mat3, Real, Vec3};
 use crate::world::scene::WorldAabb;
 
 /// Primitives per leaf bucket.
@@ -34,14 +34,18 @@ const EMPTY: WorldAabb = WorldAabb {
     maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
 };
 
-/// Sorts 63-bit Morton keys (with their payloads) by key: a least-significant-digit radix sort,
-/// seven passes of 9 bits, stable, linear in the count (a comparison sort of 10⁵ keys took
+/// Bits per axis of a Morton key: 65 536 cells along each side of the set's bounds, finer
+/// than any bucket of a set of up to 2³² primitives needs in practice, and a 48-bit key.
+const MORTON_BITS: u32 = 16;
+
+/// Sorts 48-bit Morton keys (with their payloads) by key: a least-significant-digit radix sort,
+/// four passes of 12 bits, stable, linear in the count (a comparison sort of 10⁵ keys took
 /// most of a point cloud's build).
 fn radix_sort(keys: &mut Vec<(u64, u32)>) {
-    const BITS: u32 = 9;
+    const BITS: u32 = 12;
     const RADIX: usize = 1 << BITS;
     let mut other = vec![(0u64, 0u32); keys.len()];
-    for pass in 0..7 {
+    for pass in 0..(3 * MORTON_BITS).div_ceil(BITS) {
         let shift = pass * BITS;
         let mut count = [0usize; RADIX];
         for &(k, _) in keys.iter() {
@@ -136,7 +140,7 @@ impl BoxTree {
             lo = lo.inf(&c);
             hi = hi.sup(&c);
         }
-        let cells = ((1u64 << 21) - 1) as Real;
+        let cells = ((1u64 << MORTON_BITS) - 1) as Real;
         let scale = (hi - lo).map(|e| if e > 0.0 { cells / e } else { 0.0 });
         let mut keys: Vec<(u64, u32)> = (0..count)
             .map(|i| {
@@ -195,25 +199,83 @@ impl BoxTree {
         self.boxes[0]
     }
 
+    /// The world box of node `i` (empty for a padding leaf and a subtree of padding).
+    #[inline]
+    pub(crate) fn node_box(&self, i: usize) -> &WorldAabb {
+        &self.boxes[i]
+    }
+
+    /// Per node, in node order, a value computed bottom-up: `leaf(range)` for a leaf with its
+    /// sorted primitive range (empty for padding), `join(left, right)` above.
+    pub(crate) fn fold<T: Copy>(
+        &self,
+        mut leaf: impl FnMut(std::ops::Range<usize>) -> T,
+        mut join: impl FnMut(&T, &T) -> T,
+    ) -> Vec<T> {
+        fn go<T: Copy>(
+            out: &mut Vec<Option<T>>,
+            count: usize,
+            i: usize,
+            levels: u32,
+            first: usize,
+            leaf: &mut impl FnMut(std::ops::Range<usize>) -> T,
+            join: &mut impl FnMut(&T, &T) -> T,
+        ) -> T {
+            let v = if levels == 1 {
+                let start = (first * BUCKET).min(count);
+                leaf(start..(start + BUCKET).min(count))
+            } else {
+                let l = go(out, count, i + 1, levels - 1, first, leaf, join);
+                let r = go(
+                    out,
+                    count,
+                    i + (1 << (levels - 1)),
+                    levels - 1,
+                    first + (1 << (levels - 2)),
+                    leaf,
+                    join,
+                );
+                join(&l, &r)
+            };
+            out[i] = Some(v);
+            v
+        }
+        let mut out = vec![None; self.boxes.len()];
+        go(
+            &mut out,
+            self.count,
+            0,
+            self.leaves.trailing_zeros() + 1,
+            0,
+            &mut leaf,
+            &mut join,
+        );
+        out.into_iter()
+            .map(|v| v.expect("every node is filled"))
+            .collect()
+    }
+
     /// Best-first search: starting from `best` (metres, may be infinite), visits every bucket
-    /// whose box's `lower_bound` is below the current best, nearer subtrees first, and calls
+    /// whose node's `lower_bound` is below the current best, nearer subtrees first, and calls
     /// `bucket(range, best)` with the bucket's sorted primitive range; `bucket` returns the new
     /// best (≤ the one it was given). Returns the final best.
     ///
-    /// `lower_bound(box)` must never exceed the value of any primitive inside `box`; then the
-    /// result is the minimum of `best` and the values of all primitives. No allocation.
+    /// `lower_bound(i)` is called with a node index (the order of [`BoxTree::node_box`] and
+    /// [`BoxTree::fold`]) and must never exceed the value of any primitive under node `i`;
+    /// then the result is the minimum of `best` and the values of all primitives. No
+    /// allocation.
     #[inline]
     pub(crate) fn nearest(
         &self,
         mut best: Real,
-        lower_bound: impl Fn(&WorldAabb) -> Real,
+        lower_bound: impl Fn(usize) -> Real,
         mut bucket: impl FnMut(std::ops::Range<usize>, Real) -> Real,
     ) -> Real {
         // A node is (index, levels of its subtree, first leaf under it).
         let mut stack = [(0usize, 0u32, 0usize, 0.0 as Real); STACK];
         let mut depth = 0;
         let (mut node, mut levels, mut first) = (0usize, self.leaves.trailing_zeros() + 1, 0usize);
-        let mut bound = lower_bound(&self.boxes[0]);
+        let mut bound = lower_bound(0);
         loop {
             if bound < best {
                 if levels == 1 {
@@ -224,7 +286,7 @@ impl BoxTree {
                 } else {
                     let (l, r) = (node + 1, node + (1 << (levels - 1)));
                     let (fl, fr) = (first, first + (1 << (levels - 2)));
-                    let (bl, br) = (lower_bound(&self.boxes[l]), lower_bound(&self.boxes[r]));
+                    let (bl, br) = (lower_bound(l), lower_bound(r));
                     let ((near, fn_, bn), (far, ff, bf)) = if bl <= br {
                         ((l, fl, bl), (r, fr, br))
                     } else {
@@ -246,6 +308,155 @@ impl BoxTree {
             (node, levels, first, bound) = stack[depth];
         }
     }
+}
+
+/// A box in its own orthonormal frame: world-frame centre, the frame's axes as the rows of
+/// `axes` (so `axes · (p − centre)` are the box coordinates of `p`), and half extents along
+/// them. Oriented to a patch of surface (its last axis along the patch's normal), a box is as
+/// thin as the patch is curved, where a world-aligned box around a sloping patch is as thick
+/// as the patch is wide times its slope.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct OrientedBox {
+    centre: Vec3,
+    axes: Mat3,
+    /// Half extents, metres; negative for the empty box.
+    half: Vec3,
+}
+
+impl OrientedBox {
+    /// The box that contains nothing.
+    pub(crate) const EMPTY: OrientedBox = OrientedBox {
+        centre: Vec3::new(0.0, 0.0, 0.0),
+        axes: Mat3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        half: Vec3::new(-1.0, -1.0, -1.0),
+    };
+
+    /// Whether the box contains nothing.
+    #[inline]
+    pub(crate) fn is_empty(&self) -> bool {
+        !(self.half.x >= 0.0)
+    }
+
+    /// The smallest box with last axis along `normal` (any length; world axes when it is zero
+    /// or not finite) around `points` (empty when there are none). Padded by a few ulps of
+    /// the coordinates, so that rounding in the frame change never leaves a point outside.
+    pub(crate) fn around(normal: &Vec3, points: impl IntoIterator<Item = Vec3>) -> OrientedBox {
+        let axes = frame_along(normal);
+        let mut points = points.into_iter();
+        let Some(origin) = points.next() else {
+            return OrientedBox::EMPTY;
+        };
+        let (mut lo, mut hi) = (Vec3::zeros(), Vec3::zeros());
+        for p in points {
+            let q = axes * (p - origin);
+            lo = lo.inf(&q);
+            hi = hi.sup(&q);
+        }
+        let mid = (lo + hi) * 0.5;
+        let scale = origin.amax() + (hi - lo).amax() + 1.0;
+        OrientedBox {
+            centre: origin + axes.tr_mul(&mid),
+            axes,
+            half: (hi - lo) * 0.5 + Vec3::repeat(scale * 8.0 * Real::EPSILON),
+        }
+    }
+
+    /// The world box `b` as an oriented box (the world axes; empty for the empty box).
+    pub(crate) fn from_aabb(b: &WorldAabb) -> OrientedBox {
+        if !(b.mins.x <= b.maxs.x) {
+            return OrientedBox::EMPTY;
+        }
+        let scale = b.mins.amax().max(b.maxs.amax()) + 1.0;
+        OrientedBox {
+            centre: (b.mins + b.maxs) * 0.5,
+            axes: Mat3::identity(),
+            half: (b.maxs - b.mins) * 0.5 + Vec3::repeat(scale * 4.0 * Real::EPSILON),
+        }
+    }
+
+    /// The box's volume, m³ (0 when empty).
+    pub(crate) fn volume(&self) -> Real {
+        if self.is_empty() {
+            0.0
+        } else {
+            8.0 * self.half.x * self.half.y * self.half.z
+        }
+    }
+
+    /// The eight corners (none when empty), world frame.
+    pub(crate) fn corners(&self) -> impl Iterator<Item = Vec3> + '_ {
+        let n = if self.is_empty() { 0 } else { 8 };
+        (0..n).map(move |k| {
+            let s = Vec3::new(
+                if k & 1 == 0 { -1.0 } else { 1.0 },
+                if k & 2 == 0 { -1.0 } else { 1.0 },
+                if k & 4 == 0 { -1.0 } else { 1.0 },
+            );
+            self.centre + self.axes.tr_mul(&self.half.component_mul(&s))
+        })
+    }
+
+    /// A lower bound (metres) on the distance between the segment `a`–`b` and anything in the
+    /// box; infinite for the empty box.
+    ///
+    /// The larger of two separating bounds, both in the box's frame: the distance between the
+    /// box and the segment's own box in that frame, and the gap along the unit axis from the
+    /// segment's point nearest the box centre towards that centre (where the box projects to
+    /// `c·u ± Σ h_k |u_k|`). The second is tight to second order in the box's width for a thin
+    /// box beside a long segment.
+    #[inline]
+    pub(crate) fn lower_bound(&self, a: &Vec3, b: &Vec3) -> Real {
+        if self.is_empty() {
+            return Real::INFINITY;
+        }
+        let pa = self.axes * (a - self.centre);
+        let pb = self.axes * (b - self.centre);
+        let h = &self.half;
+        let mut gap2 = 0.0;
+        for k in 0..3 {
+            let g = (pa[k].min(pb[k]) - h[k]).max(-h[k] - pa[k].max(pb[k]));
+            if g > 0.0 {
+                gap2 += g * g;
+            }
+        }
+        let gap = gap2.sqrt();
+        let d = pb - pa;
+        let dd = d.norm_squared();
+        let t = if dd > 0.0 {
+            (-pa.dot(&d) / dd).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        // The segment's point nearest the centre, relative to it; the axis is −w / |w|.
+        let w = pa + d * t;
+        let len = w.norm();
+        if len.is_nan() || len <= 0.0 {
+            return gap;
+        }
+        let spread = h.x * w.x.abs() + h.y * w.y.abs() + h.z * w.z.abs();
+        gap.max((pa.dot(&w).min(pb.dot(&w)) - spread) / len)
+    }
+}
+
+/// An orthonormal frame (rows) whose last axis is along `n`; the world axes when `n` has no
+/// direction.
+fn frame_along(n: &Vec3) -> Mat3 {
+    let len = n.norm();
+    if !(len.is_finite() && len > 0.0) {
+        return Mat3::identity();
+    }
+    let z = n / len;
+    // Start from the world axis least aligned with the normal.
+    let helper = if z.x.abs() <= z.y.abs() && z.x.abs() <= z.z.abs() {
+        Vec3::x()
+    } else if z.y.abs() <= z.z.abs() {
+        Vec3::y()
+    } else {
+        Vec3::z()
+    };
+    let x = helper.cross(&z).normalize();
+    let y = z.cross(&x);
+    Mat3::from_rows(&[x.transpose(), y.transpose(), z.transpose()])
 }
 
 /// A lower bound (metres) on the distance between the segment `a`–`b` (whose own box is
@@ -344,7 +555,7 @@ mod tests {
                 let qb = point_box(q);
                 let got = tree.nearest(
                     Real::INFINITY,
-                    |b| segment_box_lower_bound(&q, &q, &qb, b),
+                    |i| segment_box_lower_bound(&q, &q, &qb, tree.node_box(i)),
                     |r, mut best| {
                         for k in r {
                             best = best.min((pts[order[k] as usize] - q).norm());
@@ -356,7 +567,7 @@ mod tests {
                 // A bound below the answer finds nothing better than the bound.
                 let capped = tree.nearest(
                     want * 0.5,
-                    |b| segment_box_lower_bound(&q, &q, &qb, b),
+                    |i| segment_box_lower_bound(&q, &q, &qb, tree.node_box(i)),
                     |r, mut best| {
                         for k in r {
                             best = best.min((pts[order[k] as usize] - q).norm());
@@ -380,7 +591,12 @@ mod tests {
                         .wrapping_add(1442695040888963407);
                     // Few distinct high digits, to exercise skipped passes and ties.
                     (
-                        (s >> 1) & if i % 2 == 0 { 0x7fff } else { u64::MAX >> 1 },
+                        (s >> 1)
+                            & if i % 2 == 0 {
+                                0x7fff
+                            } else {
+                                (1 << (3 * MORTON_BITS)) - 1
+                            },
                         i as u32,
                     )
                 })
@@ -390,6 +606,89 @@ mod tests {
             radix_sort(&mut keys);
             assert_eq!(keys, want);
         }
+    }
+
+    #[test]
+    fn the_oriented_box_holds_its_points_and_its_bound_never_exceeds_their_distance() {
+        let mut s = 4242u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        let mut tight = 0;
+        for case in 0..400 {
+            // A nearly flat patch (thickness 1 % of its width) along a random normal, or a
+            // random cloud with a random (or no) normal.
+            let normal = Vec3::new(next(), next(), next());
+            let flat = case % 2 == 0;
+            let frame = frame_along(&normal);
+            let centre = Vec3::new(next(), next(), next()) * 4.0;
+            let points: Vec<Vec3> = (0..12)
+                .map(|_| {
+                    let local = if flat {
+                        Vec3::new(next() * 0.1, next() * 0.1, next() * 0.001)
+                    } else {
+                        Vec3::new(next(), next(), next()) * 0.2
+                    };
+                    centre + frame.tr_mul(&local)
+                })
+                .collect();
+            let hint = if case % 7 == 3 { Vec3::zeros() } else { normal };
+            let obb = OrientedBox::around(&hint, points.iter().copied());
+            // Every point inside, and the box's own corners bound the same region.
+            for p in &points {
+                let q = obb.axes * (p - obb.centre);
+                assert!(
+                    (0..3).all(|k| q[k].abs() <= obb.half[k]),
+                    "{q:?} {:?}",
+                    obb.half
+                );
+            }
+            for _ in 0..20 {
+                let a = centre + Vec3::new(next(), next(), next()) * 0.8;
+                let b = a + Vec3::new(next(), next(), next()) * 0.6;
+                let bound = obb.lower_bound(&a, &b);
+                let d = b - a;
+                let dist = |p: &Vec3| {
+                    let t = ((p - a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+                    (a + d * t - p).norm()
+                };
+                let nearest = points.iter().map(dist).fold(Real::INFINITY, Real::min);
+                assert!(bound <= nearest + 1e-15, "{bound} > {nearest}");
+                for c in obb.corners() {
+                    assert!(bound <= dist(&c) + 1e-15);
+                }
+                let aabb = WorldAabb {
+                    mins: points
+                        .iter()
+                        .fold(Vec3::repeat(Real::INFINITY), |m, p| m.inf(p)),
+                    maxs: points
+                        .iter()
+                        .fold(Vec3::repeat(Real::NEG_INFINITY), |m, p| m.sup(p)),
+                };
+                let seg_box = WorldAabb {
+                    mins: a.inf(&b),
+                    maxs: a.sup(&b),
+                };
+                if flat && bound >= segment_box_lower_bound(&a, &b, &seg_box, &aabb) {
+                    tight += 1;
+                }
+            }
+        }
+        // Along a tilted patch the box is thin where the world-aligned box is not: its bound
+        // is the larger for most segments (about two in three here).
+        assert!(
+            tight > 2400,
+            "only {tight} of 4000 flat cases at least the box bound"
+        );
+        assert!(
+            OrientedBox::EMPTY
+                .lower_bound(&Vec3::zeros(), &Vec3::x())
+                .is_infinite()
+        );
+        assert_eq!(OrientedBox::EMPTY.corners().count(), 0);
     }
 
     #[test]

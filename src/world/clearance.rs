@@ -359,6 +359,31 @@ pub fn clearance_and_slope_into<E: Extend<PairSlope>>(
     influence: Real,
     out: &mut E,
 ) -> (Option<PairSlope>, usize) {
+    links_clearance_and_slope_into(
+        scene,
+        model,
+        circle,
+        alpha,
+        tool_base,
+        &Link::ALL,
+        influence,
+        out,
+    )
+}
+
+/// [`clearance_and_slope_into`] for the links in `which` only (the resolver's rows leave out
+/// the hand, whose clearance does not depend on α, and so save a search of every mesh).
+#[allow(clippy::too_many_arguments)]
+pub fn links_clearance_and_slope_into<E: Extend<PairSlope>>(
+    scene: &Scene,
+    model: &ArmModel,
+    circle: &ElbowCircle,
+    alpha: Real,
+    tool_base: &Vec3,
+    which: &[Link],
+    influence: Real,
+    out: &mut E,
+) -> (Option<PairSlope>, usize) {
     let e = circle.point(alpha);
     let links = LinkCapsules::from_points(model, &circle.shoulder, &e, &circle.wrist, tool_base);
     let de = elbow_velocity_world(model, circle, alpha);
@@ -370,7 +395,7 @@ pub fn clearance_and_slope_into<E: Extend<PairSlope>>(
         out,
         with_slope: &with_slope,
     };
-    let summary = clearance_into(scene, &links, influence, &mut sink);
+    let summary = links_clearance_into(scene, &links, which, influence, &mut sink);
     (summary.min.map(with_slope), summary.beyond_influence)
 }
 

@@ -69,7 +69,7 @@ impl CloudTree {
         let limit = max + self.radius;
         self.tree.nearest(
             limit,
-            |node| segment_box_lower_bound(a, b, &seg_box, node),
+            |i| segment_box_lower_bound(a, b, &seg_box, self.tree.node_box(i)),
             |range, best| {
                 let mut best2 = if best.is_finite() {
                     best * best

@@ -24,7 +24,7 @@
 //! already found.
 
 use crate::math::{Real, Vec3};
-use crate::world::bvh::{BoxTree, segment_box_lower_bound};
+use crate::world::bvh::{BoxTree, OrientedBox, segment_box_lower_bound};
 use crate::world::scene::WorldAabb;
 
 /// Core-to-triangle distance (metres) at or below which a core segment is taken as touching
@@ -200,6 +200,15 @@ pub(crate) fn segment_triangle(a: &Vec3, b: &Vec3, v: &[Vec3; 3]) -> SegmentTria
     best
 }
 
+/// Triangles up to which a tree node's oriented box is fitted to the vertices themselves.
+const SMALL_NODE: usize = 16;
+
+/// The box that contains nothing.
+const EMPTY_AABB: WorldAabb = WorldAabb {
+    mins: Vec3::new(Real::INFINITY, Real::INFINITY, Real::INFINITY),
+    maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
+};
+
 /// Pseudo-normals of a closed mesh, indexed like the sorted triangles (unnormalised: only
 /// their direction is used, in a sign test).
 #[derive(Debug, Clone)]
@@ -218,6 +227,8 @@ struct PseudoNormals {
 pub(crate) struct MeshTree {
     triangles: Vec<[Vec3; 3]>,
     tree: BoxTree,
+    /// Per tree node, the box along the node's mean normal that the search prunes with.
+    oriented: Vec<OrientedBox>,
     pseudo: Option<PseudoNormals>,
 }
 
@@ -245,11 +256,56 @@ impl MeshTree {
                 maxs: a.sup(&b).sup(&c),
             }
         });
-        let triangles = order.iter().map(|&i| tri(i as usize)).collect();
+        let triangles: Vec<[Vec3; 3]> = order.iter().map(|&i| tri(i as usize)).collect();
+        // Bottom up, per node: the sum of its triangles' area normals, its world box, its
+        // sorted range, and the box it prunes with. That box lies along the normal sum, around
+        // the node's vertices for small nodes and around its children's corners above (linear
+        // in the node count, but looser with every level); whichever of it and the world box
+        // is the smaller is kept, so that the looseness does not compound up the tree.
+        let vertex_box = |ts: &[[Vec3; 3]]| {
+            ts.iter().flatten().fold(EMPTY_AABB, |b, p| WorldAabb {
+                mins: b.mins.inf(p),
+                maxs: b.maxs.sup(p),
+            })
+        };
+        let smaller = |o: OrientedBox, b: &WorldAabb| {
+            let w = OrientedBox::from_aabb(b);
+            if o.volume() < w.volume() { o } else { w }
+        };
+        let oriented = tree
+            .fold(
+                |range| {
+                    let ts = &triangles[range.clone()];
+                    let n = ts
+                        .iter()
+                        .map(|t| (t[1] - t[0]).cross(&(t[2] - t[0])))
+                        .fold(Vec3::zeros(), |s, n| s + n);
+                    let b = vertex_box(ts);
+                    let o = OrientedBox::around(&n, ts.iter().flatten().copied());
+                    (n, b, range.start, range.end, smaller(o, &b))
+                },
+                |&(nl, bl, start, _, l), &(nr, br, _, end, r)| {
+                    let n = nl + nr;
+                    let b = WorldAabb {
+                        mins: bl.mins.inf(&br.mins),
+                        maxs: bl.maxs.sup(&br.maxs),
+                    };
+                    let o = if end - start <= SMALL_NODE {
+                        OrientedBox::around(&n, triangles[start..end].iter().flatten().copied())
+                    } else {
+                        OrientedBox::around(&n, l.corners().chain(r.corners()))
+                    };
+                    (n, b, start, end, smaller(o, &b))
+                },
+            )
+            .into_iter()
+            .map(|(.., o)| o)
+            .collect();
         let pseudo = closed_pseudo_normals(vertices, indices, &order);
         MeshTree {
             triangles,
             tree,
+            oriented,
             pseudo,
         }
     }
@@ -281,7 +337,7 @@ impl MeshTree {
         // The tree works in distances; triangles compare squared distances first.
         self.tree.nearest(
             limit,
-            |node| segment_box_lower_bound(a, b, &seg_box, node),
+            |i| self.oriented[i].lower_bound(a, b),
             |range, best| {
                 let mut best2 = if best.is_finite() {
                     best * best
@@ -291,8 +347,14 @@ impl MeshTree {
                 let mut improved = false;
                 for k in range {
                     let tri = &self.triangles[k];
-                    // The triangle's own box first: most of a bucket that survives the
-                    // tree's bound is farther than the best so far.
+                    // Cheap bounds first: the distance to the triangle's plane when the
+                    // segment is wholly on one side (tight beneath the segment), then the
+                    // triangle's own box (tight beside it).
+                    let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
+                    let (da, db) = (n.dot(&(a - tri[0])), n.dot(&(b - tri[0])));
+                    if da * db > 0.0 && da.abs().min(db.abs()).powi(2) > best2 * n.norm_squared() {
+                        continue;
+                    }
                     let tri_box = WorldAabb {
                         mins: tri[0].inf(&tri[1]).inf(&tri[2]),
                         maxs: tri[0].sup(&tri[1]).sup(&tri[2]),

@@ -17,7 +17,7 @@ pub mod scene;
 pub use clearance::{
     ClearanceReport, ClearanceSummary, Link, LinkCapsule, LinkCapsules, PairClearance, PairSlope,
     SlopeReport, clearance, clearance_and_slope, clearance_and_slope_into, clearance_into,
-    links_clearance_into,
+    links_clearance_and_slope_into, links_clearance_into,
 };
 pub use scene::{Obstacle, ObstacleShape, Scene, SceneError, WorldAabb};
 pub mod environment;
