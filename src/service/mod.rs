@@ -6,6 +6,7 @@
 //! - [`error`]: the service [`Error`] and its one mapping onto [`tonic::Status`].
 //! - [`config`]: the `serve` TOML file; `compute`: the pool heavy requests run on.
 //! - `unary`: Robots, Kinematics, Redundancy and Worlds handlers; `teleop`: the bidi stream.
+//! - `web`: the live view's HTTP routes (`serve --web-addr`).
 //!
 //! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
 //! in an [`ArcSwap`]: readers (every step of every session) load the current snapshot without a
@@ -13,6 +14,8 @@
 //! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
 //! serves it, so steps take no lock either.
 
+mod calls;
+mod codec;
 mod compute;
 pub mod config;
 mod conn;
@@ -20,9 +23,11 @@ pub mod convert;
 pub mod error;
 mod metrics;
 pub mod pb;
+pub mod shared;
 pub mod store;
 mod teleop;
 mod unary;
+mod web;
 mod worlds;
 
 use std::future::Future;
@@ -246,6 +251,8 @@ pub(crate) struct State {
     connections: Arc<tokio::sync::Semaphore>,
     /// Prometheus series.
     pub(crate) metrics: Arc<metrics::Metrics>,
+    /// Sessions the live view may show (used once `serve_web` runs).
+    pub(crate) viewers: Arc<web::Viewers>,
 }
 
 impl State {
@@ -456,6 +463,25 @@ pub(crate) fn world_bytes(w: &World) -> usize {
         .fold(0, usize::saturating_add)
 }
 
+/// A stored world rebuilt through the same constructor as every other door, so it means what
+/// it meant when it was acknowledged.
+fn rebuild(stored: &store::StoredWorld) -> Result<World, Error> {
+    let geometry = stored.geometry.clone().unwrap_or_default();
+    let u = pb::UpdateWorldRequest {
+        planes: geometry.planes,
+        add_obstacles: geometry.obstacles,
+        replace_planes: true,
+        clear_obstacles: true,
+        ..Default::default()
+    };
+    let mut w = World::new();
+    // What was acknowledged is kept even if a limit was lowered since.
+    convert::world_edit("", &u)?
+        .apply(&mut w)
+        .map_err(|e| convert::edit_error("", e))?;
+    Ok(w)
+}
+
 /// Hands memory freed by a dropped world back to the system (glibc keeps large freed heaps in
 /// its free lists otherwise, so the process stays at its peak after DeleteWorld).
 pub(crate) fn release_memory() {
@@ -544,7 +570,7 @@ impl Service {
     /// A service over `catalogue` with `config`, its worlds in memory only (lost when the
     /// process ends).
     pub fn new(catalogue: Catalogue, config: ServiceConfig) -> Self {
-        Self::build(catalogue, config, None)
+        Self::build(catalogue, config, None, Arc::new(LocalLeases::default()))
     }
 
     /// A service whose worlds live in `store`: what it holds is loaded now, and every change
@@ -558,26 +584,41 @@ impl Service {
         config: ServiceConfig,
         store: Arc<dyn store::WorldStore>,
     ) -> Result<Self, Error> {
+        Self::with_stores(catalogue, config, store, Arc::new(LocalLeases::default()))
+    }
+
+    /// A service whose worlds live in `store` and whose command leases live in `leases`: a
+    /// fleet's servers share both (see [`shared`] and [`crate::access::shared_lease`]).
+    ///
+    /// # Errors
+    /// As [`Service::with_store`].
+    pub fn with_stores(
+        catalogue: Catalogue,
+        config: ServiceConfig,
+        store: Arc<dyn store::WorldStore>,
+        leases: Arc<dyn LeaseStore>,
+    ) -> Result<Self, Error> {
         let snapshot = store.load().map_err(|e| Error::Unavailable {
             reason: e.to_string(),
             retry_after_ms: None,
         })?;
-        let service = Self::build(catalogue, config, Some(store));
-        service.state.worlds.restore(snapshot, |stored| {
-            let u = pb::UpdateWorldRequest {
-                planes: stored.geometry.clone().unwrap_or_default().planes,
-                add_obstacles: stored.geometry.clone().unwrap_or_default().obstacles,
-                replace_planes: true,
-                clear_obstacles: true,
-                ..Default::default()
-            };
-            let mut w = World::new();
-            // What was acknowledged is kept even if a limit was lowered since.
-            convert::world_edit("", &u)?
-                .apply(&mut w)
-                .map_err(|e| convert::edit_error("", e))?;
-            Ok(w)
-        })?;
+        let service = Self::build(catalogue, config, Some(store.clone()), leases);
+        service.state.worlds.restore(snapshot, rebuild)?;
+        // A shared store tells of every change, other servers' too; the watcher holds the
+        // state weakly, so it stops once the service is gone.
+        let state = Arc::downgrade(&service.state);
+        store
+            .watch(Box::new(move |heard| match state.upgrade() {
+                Some(s) => {
+                    s.worlds.apply_heard(heard, &rebuild);
+                    true
+                }
+                None => false,
+            }))
+            .map_err(|e| Error::Unavailable {
+                reason: e.to_string(),
+                retry_after_ms: None,
+            })?;
         Ok(service)
     }
 
@@ -595,6 +636,7 @@ impl Service {
         catalogue: Catalogue,
         config: ServiceConfig,
         store: Option<Arc<dyn store::WorldStore>>,
+        leases: Arc<dyn LeaseStore>,
     ) -> Self {
         let threads = match config.limits.compute_threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -605,13 +647,14 @@ impl Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
                 worlds: worlds::Worlds::new(config.limits.max_worlds, store),
-                leases: Arc::new(LocalLeases::default()),
+                leases,
                 sessions: AtomicUsize::new(0),
                 session_ids: AtomicU64::new(0),
                 empty: Arc::new(World::new()),
                 shutting_down: tokio::sync::watch::Sender::new(false),
                 compute,
                 metrics: Arc::new(metrics::Metrics::new()),
+                viewers: Arc::new(web::Viewers::default()),
                 drain: crate::cancel::Cancel::new(),
                 connections: Arc::new(tokio::sync::Semaphore::new(config.limits.max_connections)),
                 config,
@@ -826,8 +869,10 @@ impl Service {
             // connection window raises the budget to 16 MiB: ~100 000 buffered commands.
             .initial_connection_window_size(Some(CONNECTION_WINDOW))
             .layer(tower::util::MapResponseLayer::new(honest_refusals))
-            .layer(conn::TrackCallsLayer(registry.clone()))
-            .layer(metrics::TimeCallsLayer(self.state.metrics.clone()))
+            .layer(calls::CallLayer {
+                connections: registry.clone(),
+                metrics: self.state.metrics.clone(),
+            })
             .add_service(health)
             .add_optional_service(reflection_v1)
             .add_optional_service(reflection_v1alpha)

@@ -20,12 +20,13 @@ use super::error::Error;
 use super::pb;
 use super::unary::{apply_update, positive_dt};
 use super::{SESSION_TIMEOUT_RANGE, SessionSlot, State, WorldEntry};
-use crate::access::lease::{Holder, Lease};
+use crate::access::lease::{AcquireError, Holder, Lease, Revoked};
 use crate::access::{Permission, Principal, WorldAccess};
 use crate::kinematics::forward_kinematics;
 use crate::math::Pose;
 use crate::redundancy::{Command, Resolver, ResolverSettings};
 use crate::robot::CommandMode;
+use crate::web::live::{Frame, LiveOutcome};
 use crate::world::World;
 
 /// The Teleop service.
@@ -90,7 +91,7 @@ fn validate_start(state: &State, who: Principal, s: &pb::SessionStart) -> Result
 
 /// Takes the command lease of an exclusive robot for the session (taking it over when asked
 /// and allowed); nothing for a shared robot.
-fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), Error> {
+async fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), Error> {
     if state.catalogue.command_mode(&start.robot) != CommandMode::Exclusive {
         return Ok(());
     }
@@ -105,11 +106,24 @@ fn take_lease(state: &State, start: &mut Start, take_over: bool) -> Result<(), E
         principal: start.who.name.clone(),
         since: Instant::now(),
     };
-    let previous = state.leases.holder(&start.robot);
-    let lease = state
-        .leases
-        .acquire(&start.robot, holder, take_over)
-        .map_err(|held| Error::FailedPrecondition(held.to_string()))?;
+    // A shared store answers over the network and a take-over waits for the holder to let
+    // go: off the runtime's threads.
+    let (leases, robot) = (state.leases.clone(), start.robot.clone());
+    let (previous, acquired) = tokio::task::spawn_blocking(move || {
+        (
+            leases.holder(&robot),
+            leases.acquire(&robot, holder, take_over),
+        )
+    })
+    .await
+    .map_err(|e| Error::Internal(format!("lease task: {e}")))?;
+    let lease = acquired.map_err(|e| match e {
+        AcquireError::Held(held) => Error::FailedPrecondition(held.to_string()),
+        e @ AcquireError::Unavailable { .. } => Error::Unavailable {
+            reason: e.to_string(),
+            retry_after_ms: None,
+        },
+    })?;
     if let Some(p) = previous.filter(|_| take_over) {
         tracing::info!(
             target: "audit",
@@ -166,26 +180,15 @@ impl pb::teleop_server::Teleop for TeleopHandler {
         let take_over = start.take_over;
         let mut start = validate_start(&self.0, who, &start)?;
         let slot = self.0.claim_session()?;
-        take_lease(&self.0, &mut start, take_over)?;
+        take_lease(&self.0, &mut start, take_over).await?;
         let id = start.id;
         let (tx, rx) = mpsc::channel(64);
         let state = self.0.clone();
         let last_word = tx.clone();
-        let session = tokio::spawn(run_session(state, start, inbound, tx, slot, peer));
-        // Should the session task panic (a bug: no request reaches a panic by design), its slot
-        // is freed as it unwinds and the stream ends with INTERNAL rather than a silent OK.
-        tokio::spawn(async move {
-            if let Err(e) = session.await
-                && e.is_panic()
-            {
-                tracing::error!("session task panicked");
-                let _ = last_word
-                    .send(Err(Status::internal(
-                        "internal error: the session failed; its last answer stands, start a new session",
-                    )))
-                    .await;
-            }
-        });
+        supervise(
+            tokio::spawn(run_session(state, start, inbound, tx, slot, peer)),
+            last_word,
+        );
         let mut response =
             Response::new(Box::pin(ReceiverStream::new(rx)) as Self::TeleoperateStream);
         response.metadata_mut().insert(
@@ -250,7 +253,13 @@ async fn run_session(
     );
     let mut lease = start.lease.take();
     let metrics = state.metrics.session(&start.robot);
-    let mut taken_by: Option<Holder> = None;
+    // The live view's cell, when a web endpoint is served; `frame` is the last one published.
+    let watch = state
+        .viewers
+        .watch(start.id, &start.robot, &start.world_name, &start.world);
+    let mut frame = Frame::default();
+    let mut replies = 0u64;
+    let mut taken_by: Option<Revoked> = None;
     let (mut commands, mut invalid) = (0u64, 0u64);
     let mut stop = state.shutting_down.subscribe();
     // Why a broken stream broke, for the one line that ends the session.
@@ -321,9 +330,20 @@ async fn run_session(
         let reply = match msg.msg {
             Some(pb::teleop_request::Msg::Command(c)) => {
                 commands += 1;
+                replies += 1;
                 let world = start.world.load();
                 if start.world.is_deleted() {
                     metrics.reply(pb::Outcome::WorldDeleted as i32, None);
+                    if let Some(w) = &watch {
+                        frame = frame.unresolved(
+                            LiveOutcome::WorldDeleted,
+                            c.seq,
+                            replies,
+                            state.viewers.time(Instant::now()),
+                            world.version(),
+                        );
+                        w.view().publish(&frame);
+                    }
                     let reply = world_deleted(&start.world_name, c.seq, world.version());
                     if tx.send(Ok(reply)).await.is_err() {
                         break "client gone";
@@ -337,6 +357,11 @@ async fn run_session(
                     Ok((s, pose)) => {
                         let solution = cv::solution_out(model, &s);
                         metrics.reply(solution.outcome, Some(took));
+                        if let Some(w) = &watch {
+                            let t = state.viewers.time(began);
+                            frame = Frame::resolved(model, &s, c.seq, replies, t);
+                            w.view().publish(&frame);
+                        }
                         pb::TeleopSolution {
                             seq: c.seq,
                             solution: Some(solution),
@@ -347,6 +372,17 @@ async fn run_session(
                     Err(e) => {
                         invalid += 1;
                         metrics.reply(pb::Outcome::InvalidCommand as i32, None);
+                        if let Some(w) = &watch {
+                            let t = state.viewers.time(began);
+                            frame = frame.unresolved(
+                                LiveOutcome::InvalidCommand,
+                                c.seq,
+                                replies,
+                                t,
+                                world.version(),
+                            );
+                            w.view().publish(&frame);
+                        }
                         pb::TeleopSolution {
                             seq: c.seq,
                             solution: Some(pb::Solution {
@@ -422,14 +458,19 @@ async fn run_session(
         }
     };
     drop(lease);
+    drop(watch);
     // The slot is free before the last word: a client that reads nothing cannot hold it.
     drop(slot);
     let last_word = match end_reason {
-        "lease taken over" => taken_by.map(|by| {
-            Status::aborted(format!(
-                "the command lease of robot {:?} was taken over by {by}; the robot now follows that session",
+        "lease taken over" => taken_by.map(|by| match by {
+            Revoked::TakenOver(_) => Status::aborted(format!(
+                "the command lease of robot {:?} {by}; the robot now follows that session",
                 start.robot
-            ))
+            )),
+            Revoked::Lost(_) => Status::aborted(format!(
+                "the command lease of robot {:?} {by}: this server stops commanding it and the robot holds its last commanded configuration; start a new session to continue",
+                start.robot
+            )),
         }),
         // A stream the server ends is never OK: the client must know no more answers come.
         "server shutdown" => Some(Status::unavailable(
@@ -538,4 +579,72 @@ fn step(
         .map_err(|e| Error::invalid("command", e.to_string()))?;
     *target = Some(pose);
     Ok((s, pose))
+}
+
+/// Watches a session task: should it panic (a bug: no request reaches a panic by design), its
+/// slot and lease are freed as it unwinds, and the stream ends with INTERNAL after the answers
+/// already queued, rather than with a silent OK.
+fn supervise<T: Send + 'static>(
+    session: tokio::task::JoinHandle<()>,
+    last_word: mpsc::Sender<Result<T, Status>>,
+) {
+    tokio::spawn(async move {
+        if let Err(e) = session.await
+            && e.is_panic()
+        {
+            tracing::error!("session task panicked");
+            let _ = last_word
+                .send(Err(Status::internal(
+                    "internal error: the session failed; its last answer stands, start a new session",
+                )))
+                .await;
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::Catalogue;
+    use crate::service::{Service, ServiceConfig};
+
+    /// A session task that panics after answering once: the answer arrives, then INTERNAL, then
+    /// the stream ends, and the session's slot is free again.
+    #[tokio::test]
+    async fn a_panicking_session_ends_its_stream_with_internal_and_frees_its_slot() {
+        let service = Service::new(Catalogue::builtin(), ServiceConfig::default());
+        let slot = service.state.claim_session().unwrap();
+        assert_eq!(service.sessions(), 1);
+        let (tx, mut rx) = mpsc::channel::<Result<u32, Status>>(4);
+        let task = tokio::spawn({
+            let tx = tx.clone();
+            async move {
+                let _slot = slot;
+                tx.send(Ok(1)).await.unwrap();
+                panic!("a bug in a session task");
+            }
+        });
+        supervise(task, tx);
+        assert_eq!(rx.recv().await.unwrap().unwrap(), 1);
+        let end = rx.recv().await.unwrap().unwrap_err();
+        assert_eq!(end.code(), tonic::Code::Internal, "{}", end.message());
+        assert!(end.message().contains("start a new session"));
+        assert!(rx.recv().await.is_none(), "the stream ends after INTERNAL");
+        assert_eq!(service.sessions(), 0);
+    }
+
+    /// A session that ends normally gets no extra word: its stream just ends.
+    #[tokio::test]
+    async fn a_session_that_ends_normally_adds_nothing() {
+        let (tx, mut rx) = mpsc::channel::<Result<u32, Status>>(4);
+        let task = tokio::spawn({
+            let tx = tx.clone();
+            async move {
+                tx.send(Ok(7)).await.unwrap();
+            }
+        });
+        supervise(task, tx);
+        assert_eq!(rx.recv().await.unwrap().unwrap(), 7);
+        assert!(rx.recv().await.is_none());
+    }
 }
