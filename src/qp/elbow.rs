@@ -225,9 +225,13 @@ fn check_rows(
             capacity,
         });
     }
+    // The field name is formatted only for a bad row: this runs on every solve, which must
+    // not allocate.
     for (i, r) in rows.iter().enumerate() {
-        check_finite(&format!("{name}[{i}].value"), r.value)?;
-        check_finite(&format!("{name}[{i}].slope"), r.slope)?;
+        if !(r.value.is_finite() && r.slope.is_finite()) {
+            check_finite(&format!("{name}[{i}].value"), r.value)?;
+            check_finite(&format!("{name}[{i}].slope"), r.slope)?;
+        }
     }
     Ok(())
 }

@@ -26,7 +26,7 @@ use crate::redundancy::resolver::{
 };
 use crate::redundancy::{ArcSet, PlaneArcs, plane_safe_arcs};
 use crate::robot::ArmModel;
-use crate::world::{Link, LinkCapsules, World, links_clearance_into, plane_in_base};
+use crate::world::{Link, LinkCapsules, NearestHints, World, links_clearance_into, plane_in_base};
 
 /// Settings of the path planner (on top of [`ResolverSettings`] for safety and rates).
 #[derive(Debug, Clone, PartialEq)]
@@ -262,6 +262,7 @@ pub fn plan_path_with(
         .collect();
     let d_min = settings.safety_distance;
     let mut buf = Vec::new();
+    let mut hints = NearestHints::default();
 
     // 1. Per waypoint: reach, planes, the fixed hand link.
     let mut prepared: Vec<Prepared> = Vec::with_capacity(n);
@@ -390,7 +391,7 @@ pub fn plan_path_with(
             }
             let a = grid(i, j);
             if s.contains(a)
-                && min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
+                && min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut hints)
                     .is_none_or(|c| c.value >= d_min)
             {
                 feasible.set(i * k + j);
@@ -649,7 +650,7 @@ pub fn plan_path_with(
                 let a = wrap_angle(dp_alpha[i] + sol.alpha[idx]);
                 alphas[idx] = a;
                 let unsafe_here = !safe[i].as_ref().is_some_and(|set| set.contains(a))
-                    || min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf)
+                    || min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut hints)
                         .is_some_and(|c| c.value < d_min);
                 if unsafe_here {
                     failed.push(idx);
@@ -682,7 +683,7 @@ pub fn plan_path_with(
                 .as_ref()
                 .expect("a DP point is reachable");
             let a = wrap_angle(dp_alpha[i] + offsets[idx]);
-            let c = min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut buf);
+            let c = min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut hints);
             let q = t.solve_branch(model, a, branch).q;
             let outcome = if !model.within_limits(&q) {
                 Outcome::JointLimits

@@ -22,8 +22,8 @@ use crate::redundancy::planes::FixedPoint;
 use crate::redundancy::{ArcSet, Plane, PlaneArcs, Violation, plane_safe_arcs};
 use crate::robot::ArmModel;
 use crate::world::{
-    Link, LinkCapsules, PairClearance, PairSlope, World, clearance_into,
-    links_clearance_and_slope_into, links_clearance_into, plane_in_base,
+    Link, LinkCapsules, NearestHints, PairClearance, PairSlope, World,
+    hinted_clearance_and_slope_into, hinted_clearance_into, min_clearance, plane_in_base,
 };
 
 /// How far inside a safe arc's ends the solution is kept (radians), so that a QP answer on the
@@ -577,6 +577,9 @@ pub struct Resolver<'m> {
     planes_base: Vec<Plane>,
     pairs: Vec<PairSlope>,
     exact_pairs: Vec<PairClearance>,
+    /// The nearest mesh triangle or cloud point of each link at its last query (any query:
+    /// rows, checks, the hand), where the next search starts.
+    hints: NearestHints,
     margins: Vec<LinearRow>,
     clearances: Vec<LinearRow>,
     /// DH joints at the last linearisation point and their derivative in α (rad/rad).
@@ -629,24 +632,23 @@ impl Command {
 }
 
 /// The exact smallest link–obstacle clearance with the elbow at `alpha` on `circle` (every
-/// pair, no influence cut-off), `None` without obstacles; `buf` is scratch space reused across
-/// calls. The independent check of both the online resolver and the path planner.
+/// pair, no influence cut-off), `None` without obstacles; `hints` are the caller's nearest
+/// primitives, kept across calls (they change the work, never the answer). The independent
+/// check of both the online resolver and the path planner.
 pub(crate) fn min_link_clearance(
     model: &ArmModel,
     world: &World,
     circle: &ElbowCircle,
     alpha: Real,
     tool: &Vec3,
-    buf: &mut Vec<PairClearance>,
+    hints: &mut NearestHints,
 ) -> Option<MinClearance> {
     if world.scene().is_empty() {
         return None;
     }
     let e = circle.point(alpha);
     let links = LinkCapsules::from_points(model, &circle.shoulder, &e, &circle.wrist, tool);
-    buf.clear();
-    clearance_into(world.scene(), &links, Real::INFINITY, buf)
-        .min
+    min_clearance(world.scene(), &links, hints)
         .map(|p| MinClearance {
             value: p.value,
             link: p.link,
@@ -700,6 +702,7 @@ impl<'m> Resolver<'m> {
             planes_base: Vec::new(),
             pairs: Vec::with_capacity(64),
             exact_pairs: Vec::with_capacity(64),
+            hints: NearestHints::default(),
             margins: Vec::with_capacity(64),
             clearances: Vec::with_capacity(settings.qp.clearance_rows),
             q_lin: JointVector::zeros(),
@@ -906,7 +909,7 @@ impl<'m> Resolver<'m> {
             return;
         }
         // The hand does not move with α; it is checked once per pose instead.
-        links_clearance_and_slope_into(
+        hinted_clearance_and_slope_into(
             world.scene(),
             self.model,
             circle,
@@ -914,6 +917,7 @@ impl<'m> Resolver<'m> {
             tool,
             &[Link::UpperArm, Link::Forearm],
             self.settings.influence_distance,
+            &mut self.hints,
             &mut self.pairs,
         );
         let floor = self
@@ -949,7 +953,7 @@ impl<'m> Resolver<'m> {
             circle,
             alpha,
             tool,
-            &mut self.exact_pairs,
+            &mut self.hints,
         )
     }
 
@@ -1059,11 +1063,12 @@ impl<'m> Resolver<'m> {
             let links =
                 LinkCapsules::from_points(model, &circle.shoulder, &e0, &circle.wrist, &tool);
             self.exact_pairs.clear();
-            let hand = links_clearance_into(
+            let hand = hinted_clearance_into(
                 world.scene(),
                 &links,
                 &[Link::Hand],
                 self.settings.safety_distance,
+                &mut self.hints,
                 &mut self.exact_pairs,
             );
             if let Some(p) = hand.min

@@ -2,7 +2,7 @@
 //! the points of a cloud), and the best-first nearest search the clearance queries run on it.
 //!
 //! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
-//! (16 bits per axis over the set's bounds), cut into buckets of [`BUCKET`] consecutive
+//! (16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`] consecutive
 //! primitives, and the buckets are the leaves (a power of two of them, padded with empty boxes)
 //! of a complete binary tree stored implicitly in pre-order: a node of a subtree of `h` levels
 //! at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is one
@@ -141,10 +141,14 @@ impl BoxTree {
             hi = hi.sup(&c);
         }
         let cells = ((1u64 << MORTON_BITS) - 1) as Real;
-        let scale = (hi - lo).map(|e| if e > 0.0 { cells / e } else { 0.0 });
+        // One scale for the three axes, so that the curve's cells are cubes: scaled per axis,
+        // a flat set (a floor, a sheet) would have its thin axis stretched to the others'
+        // length, and a bucket would gather primitives of one height from far apart.
+        let extent = (hi - lo).max();
+        let scale = if extent > 0.0 { cells / extent } else { 0.0 };
         let mut keys: Vec<(u64, u32)> = (0..count)
             .map(|i| {
-                let q = (centre(&bounds(i)) - lo).component_mul(&scale);
+                let q = (centre(&bounds(i)) - lo) * scale;
                 let cell = |x: Real| x.clamp(0.0, cells) as u64;
                 let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
                 (code, i as u32)

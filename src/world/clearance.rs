@@ -206,6 +206,45 @@ pub struct ClearanceSummary {
     pub beyond_influence: usize,
 }
 
+/// Obstacles (the first, by scene index) whose nearest primitive a [`NearestHints`] keeps.
+pub const HINTED_OBSTACLES: usize = 32;
+
+/// Per link and obstacle, the primitive (a mesh's triangle, a cloud's point, by its index in
+/// the obstacle's tree order) that was nearest the link at the last query: the next query of
+/// the same pair measures it first and starts its search from that distance, an upper bound
+/// that prunes most of the tree from the root when the link has moved little.
+///
+/// A hint is only a starting bound: any value gives the same answer (a stale one, after the
+/// world changed, merely prunes less; one out of range is ignored). Kept by a caller across
+/// queries (a resolver keeps one per session); [`NearestHints::default`] knows nothing.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NearestHints {
+    primitive: [[u32; HINTED_OBSTACLES]; 3],
+}
+
+impl Default for NearestHints {
+    fn default() -> Self {
+        NearestHints {
+            primitive: [[u32::MAX; HINTED_OBSTACLES]; 3],
+        }
+    }
+}
+
+impl NearestHints {
+    /// The hint of `link` for obstacle `obstacle`; a throw-away slot beyond
+    /// [`HINTED_OBSTACLES`].
+    #[inline]
+    fn slot<'a>(&'a mut self, link: Link, obstacle: usize, spare: &'a mut u32) -> &'a mut u32 {
+        match self.primitive[link.index()].get_mut(obstacle) {
+            Some(h) => h,
+            None => {
+                *spare = u32::MAX;
+                spare
+            }
+        }
+    }
+}
+
 /// All pairs within influence, with the minimum.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClearanceReport {
@@ -259,9 +298,25 @@ pub fn links_clearance_into<E: Extend<PairClearance>>(
     influence: Real,
     out: &mut E,
 ) -> ClearanceSummary {
+    let mut hints = NearestHints::default();
+    hinted_clearance_into(scene, links, which, influence, &mut hints, out)
+}
+
+/// [`links_clearance_into`] with each mesh and cloud search started from the pair's hint in
+/// `hints`, which it updates: the same pairs and values, found with less work when the links
+/// are near where they were at the hints' last query.
+pub fn hinted_clearance_into<E: Extend<PairClearance>>(
+    scene: &Scene,
+    links: &LinkCapsules,
+    which: &[Link],
+    influence: Real,
+    hints: &mut NearestHints,
+    out: &mut E,
+) -> ClearanceSummary {
     let influence = sanitise_influence(influence);
     let mut min: Option<PairClearance> = None;
     let mut beyond_influence = 0;
+    let mut spare = u32::MAX;
     for &link in which {
         let capsule = links.get(link);
         let link_box = capsule.aabb();
@@ -270,7 +325,15 @@ pub fn links_clearance_into<E: Extend<PairClearance>>(
             let hit = if gap > influence {
                 None
             } else {
-                pair_clearance(&entry.prepared, &entry.aabb, capsule, &link_box, influence)
+                let hint = hints.slot(link, obstacle, &mut spare);
+                pair_clearance(
+                    &entry.prepared,
+                    &entry.aabb,
+                    capsule,
+                    &link_box,
+                    influence,
+                    hint,
+                )
             };
             match hit {
                 Some(h) if h.value <= influence => {
@@ -295,6 +358,93 @@ pub fn links_clearance_into<E: Extend<PairClearance>>(
         min,
         beyond_influence,
     }
+}
+
+/// The pair of least clearance over every link and obstacle (no influence cut-off; ties: the
+/// first in link then obstacle order, as [`clearance_into`]), `None` without obstacles.
+///
+/// The same minimum as [`clearance_into`] with an infinite influence, for less work: the
+/// hinted primitives of `hints` first give an upper bound on the minimum, and every pair is
+/// then searched only below the least clearance known so far (a pair above it cannot be
+/// the minimum). `hints` is updated as by [`hinted_clearance_into`].
+pub fn min_clearance(
+    scene: &Scene,
+    links: &LinkCapsules,
+    hints: &mut NearestHints,
+) -> Option<PairClearance> {
+    if scene.is_empty() {
+        return None;
+    }
+    let mut spare = u32::MAX;
+    // An upper bound on every pair's clearance is one on the minimum: the distance to any
+    // one triangle or ball bounds a mesh's or cloud's, inside a closed mesh too.
+    let mut bound = Real::INFINITY;
+    for link in Link::ALL {
+        let capsule = links.get(link);
+        for (obstacle, entry) in scene.entries().iter().enumerate() {
+            let hint = *hints.slot(link, obstacle, &mut spare);
+            let d = match &entry.prepared {
+                Prepared::Mesh(m) => m.distance_to(&capsule.a, &capsule.b, hint),
+                Prepared::Cloud(c) => c.distance_to(&capsule.a, &capsule.b, hint),
+                _ => None,
+            };
+            if let Some(d) = d {
+                bound = bound.min(d - capsule.radius);
+            }
+        }
+    }
+    let mut min: Option<PairClearance> = None;
+    for link in Link::ALL {
+        let capsule = links.get(link);
+        let link_box = capsule.aabb();
+        for (obstacle, entry) in scene.entries().iter().enumerate() {
+            // The bound is widened by a nanometre: a pair's search reproduces the bound it came
+            // from only to rounding, and ties with it must be kept (the first minimal pair is
+            // the one reported).
+            let reach = bound + BOUND_SLACK;
+            if link_box.distance(&entry.aabb) > reach {
+                continue;
+            }
+            let hint = hints.slot(link, obstacle, &mut spare);
+            let Some(h) = pair_clearance(
+                &entry.prepared,
+                &entry.aabb,
+                capsule,
+                &link_box,
+                reach,
+                hint,
+            ) else {
+                continue;
+            };
+            if h.value <= reach && min.is_none_or(|m| h.value < m.value) {
+                bound = h.value;
+                min = Some(PairClearance {
+                    link,
+                    obstacle,
+                    value: h.value,
+                    normal: h.normal,
+                    point: capsule.point_at(h.t),
+                    t: h.t,
+                });
+            }
+        }
+    }
+    if min.is_none() {
+        // Not reachable (the bound is some pair's clearance, and that pair is searched above
+        // it), but an empty answer would read as "no obstacle": measure everything instead.
+        return links_clearance_into(scene, links, &Link::ALL, Real::INFINITY, &mut NoPairs).min;
+    }
+    min
+}
+
+/// Slack (metres) added to a bound on the least clearance before searching below it.
+const BOUND_SLACK: Real = 1e-9;
+
+/// A sink that keeps no pairs.
+struct NoPairs;
+
+impl Extend<PairClearance> for NoPairs {
+    fn extend<I: IntoIterator<Item = PairClearance>>(&mut self, _: I) {}
 }
 
 /// The signed clearance of every link–obstacle pair within `influence` (metres), as
@@ -384,6 +534,26 @@ pub fn links_clearance_and_slope_into<E: Extend<PairSlope>>(
     influence: Real,
     out: &mut E,
 ) -> (Option<PairSlope>, usize) {
+    let mut hints = NearestHints::default();
+    hinted_clearance_and_slope_into(
+        scene, model, circle, alpha, tool_base, which, influence, &mut hints, out,
+    )
+}
+
+/// [`links_clearance_and_slope_into`] with the searches started from, and updating, `hints`
+/// (see [`hinted_clearance_into`]).
+#[allow(clippy::too_many_arguments)]
+pub fn hinted_clearance_and_slope_into<E: Extend<PairSlope>>(
+    scene: &Scene,
+    model: &ArmModel,
+    circle: &ElbowCircle,
+    alpha: Real,
+    tool_base: &Vec3,
+    which: &[Link],
+    influence: Real,
+    hints: &mut NearestHints,
+    out: &mut E,
+) -> (Option<PairSlope>, usize) {
     let e = circle.point(alpha);
     let links = LinkCapsules::from_points(model, &circle.shoulder, &e, &circle.wrist, tool_base);
     let de = elbow_velocity_world(model, circle, alpha);
@@ -395,7 +565,7 @@ pub fn links_clearance_and_slope_into<E: Extend<PairSlope>>(
         out,
         with_slope: &with_slope,
     };
-    let summary = links_clearance_into(scene, &links, which, influence, &mut sink);
+    let summary = hinted_clearance_into(scene, &links, which, influence, hints, &mut sink);
     (summary.min.map(with_slope), summary.beyond_influence)
 }
 
@@ -525,6 +695,7 @@ fn pair_clearance(
     link: &LinkCapsule,
     link_box: &WorldAabb,
     influence: Real,
+    hint: &mut u32,
 ) -> Option<Hit> {
     match prepared {
         Prepared::Ball { center, radius } => {
@@ -609,7 +780,7 @@ fn pair_clearance(
                 .or_else(|| general_clearance(shape, pose, obstacle_box, link, link_box, influence))
         }
         Prepared::Mesh(mesh) => {
-            let hit = mesh.signed_distance(&link.a, &link.b, influence + link.radius)?;
+            let hit = mesh.signed_distance(&link.a, &link.b, influence + link.radius, hint)?;
             Some(Hit {
                 value: hit.distance - link.radius,
                 normal: hit.normal,
@@ -617,7 +788,7 @@ fn pair_clearance(
             })
         }
         Prepared::Cloud(cloud) => {
-            let hit = cloud.nearest(&link.a, &link.b, influence + link.radius)?;
+            let hit = cloud.nearest(&link.a, &link.b, influence + link.radius, hint)?;
             let (normal, _) = direction_or(link.point_at(hit.t) - hit.centre, || {
                 any_perpendicular(&(link.b - link.a))
             });

@@ -55,35 +55,46 @@ impl CloudTree {
         }
     }
 
+    /// The distance (metres) from core segment `a`–`b` to the ball about sorted point `k`, or
+    /// `None` when `k` is out of range: an upper bound on the distance to the cloud.
+    pub(crate) fn distance_to(&self, a: &Vec3, b: &Vec3, k: u32) -> Option<Real> {
+        let c = self.points.get(k as usize)?;
+        Some((a + (b - a) * segment_t(a, b, c) - c).norm() - self.radius)
+    }
+
     /// The nearest ball to core segment `a`–`b` when its distance is ≤ `max` (metres; may be
     /// infinite), else `None`.
-    pub(crate) fn nearest(&self, a: &Vec3, b: &Vec3, max: Real) -> Option<CloudHit> {
+    ///
+    /// `hint` names a sorted point (any value; out of range means none) whose distance starts
+    /// the search as its best so far; the answer is the same for any hint. On return it names
+    /// the nearest point when one was found.
+    pub(crate) fn nearest(&self, a: &Vec3, b: &Vec3, max: Real, hint: &mut u32) -> Option<CloudHit> {
         let seg_box = WorldAabb {
             mins: a.inf(b),
             maxs: a.sup(b),
         };
         let d = b - a;
-        let dd = d.norm_squared();
-        let mut found: Option<(usize, Real)> = None;
         // The tree searches centre distances; the radius is added back at the end.
         let limit = max + self.radius;
+        let mut found: Option<(usize, Real)> = None;
+        let mut best2 = limit * limit;
+        if let Some(c) = self.points.get(*hint as usize) {
+            let t = segment_t(a, b, c);
+            let d2 = (a + d * t - c).norm_squared();
+            if d2 <= best2 {
+                best2 = d2;
+                found = Some((*hint as usize, t));
+            }
+        }
+        let start = if found.is_some() { best2.sqrt() } else { limit };
         self.tree.nearest(
-            limit,
+            start,
             |i| segment_box_lower_bound(a, b, &seg_box, self.tree.node_box(i)),
             |range, best| {
-                let mut best2 = if best.is_finite() {
-                    best * best
-                } else {
-                    Real::INFINITY
-                };
                 let mut improved = false;
                 for k in range {
                     let c = self.points[k];
-                    let t = if dd > 0.0 {
-                        ((c - a).dot(&d) / dd).clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    };
+                    let t = segment_t(a, b, &c);
                     let d2 = (a + d * t - c).norm_squared();
                     if d2 < best2 || (found.is_none() && d2 <= best2) {
                         best2 = d2;
@@ -95,6 +106,7 @@ impl CloudTree {
             },
         );
         let (k, t) = found?;
+        *hint = k as u32;
         let centre = self.points[k];
         let distance = (a + d * t - centre).norm() - self.radius;
         (distance <= max).then_some(CloudHit {
@@ -102,6 +114,18 @@ impl CloudTree {
             centre,
             t,
         })
+    }
+}
+
+/// The parameter in [0, 1] of the point of segment `a`–`b` nearest `c` (0 for a point segment).
+#[inline]
+fn segment_t(a: &Vec3, b: &Vec3, c: &Vec3) -> Real {
+    let d = b - a;
+    let dd = d.norm_squared();
+    if dd > 0.0 {
+        ((c - a).dot(&d) / dd).clamp(0.0, 1.0)
+    } else {
+        0.0
     }
 }
 
@@ -133,7 +157,13 @@ mod tests {
                     (a + (b - a) * t - c).norm() - 0.01
                 })
                 .fold(Real::INFINITY, Real::min);
-            let got = cloud.nearest(&a, &b, Real::INFINITY).unwrap();
+            let mut hint = u32::MAX;
+            let got = cloud.nearest(&a, &b, Real::INFINITY, &mut hint).unwrap();
+            assert_eq!(cloud.points[hint as usize], got.centre);
+            // Any hint (the last answer's, a stale one, one out of range) gives the same answer.
+            for h in [hint, (hint * 7 + 1) % 3000, u32::MAX - 1] {
+                assert_eq!(cloud.nearest(&a, &b, Real::INFINITY, &mut h.clone()), Some(got));
+            }
             assert!(
                 (got.distance - want).abs() < 1e-15,
                 "{} vs {want}",
@@ -142,8 +172,8 @@ mod tests {
             assert!(
                 (((a + (b - a) * got.t) - got.centre).norm() - 0.01 - got.distance).abs() < 1e-15
             );
-            assert_eq!(cloud.nearest(&a, &b, want - 1e-9), None);
-            assert!(cloud.nearest(&a, &b, want + 1e-9).is_some());
+            assert_eq!(cloud.nearest(&a, &b, want - 1e-9, &mut hint.clone()), None);
+            assert!(cloud.nearest(&a, &b, want + 1e-9, &mut hint.clone()).is_some());
         }
     }
 }

@@ -321,29 +321,52 @@ impl MeshTree {
         self.tree.root()
     }
 
+    /// The distance (metres, unsigned) from core segment `a`–`b` to sorted triangle `k`, or
+    /// `None` when `k` is out of range: an upper bound on the distance to the mesh, and so on
+    /// its signed distance, whichever side the core is on.
+    pub(crate) fn distance_to(&self, a: &Vec3, b: &Vec3, k: u32) -> Option<Real> {
+        let tri = self.triangles.get(k as usize)?;
+        Some(segment_triangle(a, b, tri).dist2.sqrt())
+    }
+
     /// The signed distance from core segment `a`–`b` to the mesh when it is ≤ `max`
     /// (metres; may be infinite), else `None`.
     ///
     /// For a closed mesh whose box the segment's box meets, the search is unbounded (a core
     /// deep inside may be far from every triangle); elsewhere it prunes at `max`.
-    pub(crate) fn signed_distance(&self, a: &Vec3, b: &Vec3, max: Real) -> Option<MeshHit> {
+    ///
+    /// `hint` names a sorted triangle (any value; out of range means none) whose distance
+    /// starts the search as its best so far, so that a query near the previous one prunes most
+    /// of the tree from the root; it is only a starting bound, the answer is the same for any
+    /// hint. On return it names the nearest triangle when one was found.
+    pub(crate) fn signed_distance(
+        &self,
+        a: &Vec3,
+        b: &Vec3,
+        max: Real,
+        hint: &mut u32,
+    ) -> Option<MeshHit> {
         let seg_box = WorldAabb {
             mins: a.inf(b),
             maxs: a.sup(b),
         };
         let may_be_inside = self.pseudo.is_some() && seg_box.distance(&self.tree.root()) == 0.0;
         let limit = if may_be_inside { Real::INFINITY } else { max };
+        // The best squared distance so far and its triangle; the tree works in distances.
         let mut found: Option<(usize, SegmentTriangle)> = None;
-        // The tree works in distances; triangles compare squared distances first.
+        let mut best2 = limit * limit;
+        if let Some(tri) = self.triangles.get(*hint as usize) {
+            let st = segment_triangle(a, b, tri);
+            if st.dist2 <= best2 {
+                best2 = st.dist2;
+                found = Some((*hint as usize, st));
+            }
+        }
+        let start = if found.is_some() { best2.sqrt() } else { limit };
         self.tree.nearest(
-            limit,
+            start,
             |i| self.oriented[i].lower_bound(a, b),
             |range, best| {
-                let mut best2 = if best.is_finite() {
-                    best * best
-                } else {
-                    Real::INFINITY
-                };
                 let mut improved = false;
                 for k in range {
                     let tri = &self.triangles[k];
@@ -374,6 +397,7 @@ impl MeshTree {
             },
         );
         let (k, st) = found?;
+        *hint = k as u32;
         let dist = st.dist2.sqrt();
         let p = a + (b - a) * st.s;
         if dist <= TOUCH {
@@ -597,7 +621,7 @@ mod tests {
             .collect();
         let mesh = MeshTree::new(&corners, &tris);
         assert!(mesh.is_closed());
-        let hit = |a: Vec3, b: Vec3| mesh.signed_distance(&a, &b, Real::INFINITY).unwrap();
+        let hit = |a: Vec3, b: Vec3| mesh.signed_distance(&a, &b, Real::INFINITY, &mut u32::MAX.clone()).unwrap();
         // Wholly inside: minus the distance to the nearest face.
         let h = hit(Vec3::new(-0.2, 0.1, 0.3), Vec3::new(0.4, 0.1, 0.3));
         assert!((h.distance + 0.6).abs() < 1e-12, "{h:?}");
@@ -622,12 +646,13 @@ mod tests {
                 &Vec3::new(-0.2, 0.1, 0.3),
                 &Vec3::new(0.4, 0.1, 0.3),
                 Real::INFINITY,
+                &mut 0,
             )
             .unwrap();
         assert!((h.distance - 0.6).abs() < 1e-12);
         // With a bound below the distance, nothing.
         assert!(
-            mesh.signed_distance(&Vec3::new(3.0, 0.0, 0.0), &Vec3::new(4.0, 0.0, 0.0), 1.5)
+            mesh.signed_distance(&Vec3::new(3.0, 0.0, 0.0), &Vec3::new(4.0, 0.0, 0.0), 1.5, &mut 3)
                 .is_none()
         );
     }

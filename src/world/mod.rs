@@ -15,9 +15,10 @@ pub mod mesh;
 pub mod scene;
 
 pub use clearance::{
-    ClearanceReport, ClearanceSummary, Link, LinkCapsule, LinkCapsules, PairClearance, PairSlope,
-    SlopeReport, clearance, clearance_and_slope, clearance_and_slope_into, clearance_into,
-    links_clearance_and_slope_into, links_clearance_into,
+    ClearanceReport, ClearanceSummary, HINTED_OBSTACLES, Link, LinkCapsule, LinkCapsules,
+    NearestHints, PairClearance, PairSlope, SlopeReport, clearance, clearance_and_slope,
+    clearance_and_slope_into, clearance_into, hinted_clearance_and_slope_into,
+    hinted_clearance_into, links_clearance_and_slope_into, links_clearance_into, min_clearance,
 };
 pub use scene::{Obstacle, ObstacleShape, Scene, SceneError, WorldAabb};
 pub mod environment;
