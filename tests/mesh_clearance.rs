@@ -2,11 +2,13 @@
 //! (`util::geometry`, which shares no code with the library): the value to 1e-9 m, the closest
 //! points (the reported link point and the obstacle point behind it along the normal), and the
 //! sign inside closed meshes, on random open and closed meshes, random clouds and random link
-//! poses (proptest). Influence pruning never changes a pair within it.
+//! poses (proptest). Influence pruning never changes a pair within it; nor do the nearest-
+//! primitive hints the resolver keeps, nor the bounded search of the least clearance.
 
 use elbowroom::math::{Pose, Real, Vec3};
 use elbowroom::world::{
-    Link, LinkCapsule, LinkCapsules, Obstacle, ObstacleShape, PairClearance, Scene, clearance,
+    Link, LinkCapsule, LinkCapsules, NearestHints, Obstacle, ObstacleShape, PairClearance, Scene,
+    clearance, hinted_clearance_into, min_clearance,
 };
 use proptest::prelude::*;
 
@@ -254,5 +256,83 @@ fn influence_pruning_keeps_every_mesh_and_cloud_pair_within_it() {
             }
             assert_eq!(some.summary.beyond_influence, 9 - some.pairs.len());
         }
+    }
+}
+
+/// A scene of a random terrain, a closed blob and a cloud (and a ball: an analytic shape among
+/// them), placed so that random links come near all of them.
+fn mixed_scene(rng: &mut Rng) -> Vec<Obstacle> {
+    let n = 4 + rng.below(12);
+    let terrain = terrain(rng, n, 0.5);
+    let (size, levels) = (rng.range(0.1, 0.3), rng.below(3));
+    let blob = closed_blob(rng, size, levels);
+    let blob_pose = Pose::from_parts(Vec3::new(0.3, 0.2, 0.3).into(), rng.rotation());
+    let count = 1 + rng.below(500);
+    let points = (0..count)
+        .map(|_| rng.direction() * rng.range(0.0, 0.3))
+        .collect();
+    let radius = rng.range(0.001, 0.02);
+    vec![
+        Obstacle::new("terrain", terrain, Pose::identity()),
+        Obstacle::new("blob", blob, blob_pose),
+        Obstacle::new(
+            "cloud",
+            ObstacleShape::PointCloud { points, radius },
+            Pose::translation(-0.3, 0.0, 0.4),
+        ),
+        Obstacle::new(
+            "ball",
+            ObstacleShape::Ball { radius: 0.05 },
+            Pose::translation(0.0, -0.4, 0.3),
+        ),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Along a random walk of the links (small steps, as a resolver's queries make, and jumps),
+    /// with the world changed under the hints now and then (stale hints), the hinted queries
+    /// give exactly the pairs of the unhinted ones, and `min_clearance` exactly their minimum.
+    #[test]
+    fn hints_and_the_bounded_minimum_never_change_an_answer(seed in any::<u64>()) {
+        let mut rng = Rng::new(seed);
+        let mut obstacles = mixed_scene(&mut rng);
+        let mut scene = Scene::from_obstacles(obstacles.clone()).unwrap();
+        let mut hints = NearestHints::default();
+        let mut links = LinkCapsules {
+            links: std::array::from_fn(|_| segment_near(&mut rng, Vec3::zeros(), 0.8, 0.5)),
+        };
+        for k in 0..40 {
+            if k % 13 == 12 {
+                // A changed world: the same names, new shapes, so every hint is stale.
+                obstacles = mixed_scene(&mut rng);
+                obstacles.rotate_left(1 + rng.below(3));
+                scene = Scene::from_obstacles(obstacles.clone()).unwrap();
+            }
+            if rng.below(5) == 0 {
+                links.links = std::array::from_fn(|_| segment_near(&mut rng, Vec3::zeros(), 0.8, 0.5));
+            } else {
+                for l in &mut links.links {
+                    l.a += rng.direction() * rng.range(0.0, 0.01);
+                    l.b += rng.direction() * rng.range(0.0, 0.01);
+                }
+            }
+            let influence = [0.02, 0.1, 0.3, Real::INFINITY][rng.below(4)];
+            let want = clearance(&scene, &links, influence);
+            let mut got = Vec::new();
+            let summary = hinted_clearance_into(&scene, &links, &Link::ALL, influence, &mut hints, &mut got);
+            prop_assert_eq!(got.len(), want.pairs.len());
+            prop_assert_eq!(summary.beyond_influence, want.summary.beyond_influence);
+            for (p, q) in got.iter().zip(&want.pairs) {
+                prop_assert_eq!((p.link, p.obstacle), (q.link, q.obstacle));
+                prop_assert_eq!(p.value, q.value, "step {}", k);
+            }
+            let all = clearance(&scene, &links, Real::INFINITY).summary.min.unwrap();
+            let min = min_clearance(&scene, &links, &mut hints).expect("a scene with obstacles");
+            prop_assert_eq!(min.value, all.value, "step {}", k);
+            prop_assert_eq!((min.link, min.obstacle), (all.link, all.obstacle));
+        }
+        prop_assert!(min_clearance(&Scene::new(), &links, &mut hints).is_none());
     }
 }
