@@ -650,8 +650,15 @@ pub fn plan_path_with(
                 let a = wrap_angle(dp_alpha[i] + sol.alpha[idx]);
                 alphas[idx] = a;
                 let unsafe_here = !safe[i].as_ref().is_some_and(|set| set.contains(a))
-                    || min_link_clearance(model, world, &t.circle, a, &prepared[i].tool, &mut hints)
-                        .is_some_and(|c| c.value < d_min);
+                    || min_link_clearance(
+                        model,
+                        world,
+                        &t.circle,
+                        a,
+                        &prepared[i].tool,
+                        &mut hints,
+                    )
+                    .is_some_and(|c| c.value < d_min);
                 if unsafe_here {
                     failed.push(idx);
                 }

@@ -648,12 +648,11 @@ pub(crate) fn min_link_clearance(
     }
     let e = circle.point(alpha);
     let links = LinkCapsules::from_points(model, &circle.shoulder, &e, &circle.wrist, tool);
-    min_clearance(world.scene(), &links, hints)
-        .map(|p| MinClearance {
-            value: p.value,
-            link: p.link,
-            obstacle: p.obstacle,
-        })
+    min_clearance(world.scene(), &links, hints).map(|p| MinClearance {
+        value: p.value,
+        link: p.link,
+        obstacle: p.obstacle,
+    })
 }
 
 /// Removes the rows that never fall below another row over `[−reach, reach]` around the
@@ -947,14 +946,7 @@ impl<'m> Resolver<'m> {
         alpha: Real,
         tool: &Vec3,
     ) -> Option<MinClearance> {
-        min_link_clearance(
-            self.model,
-            world,
-            circle,
-            alpha,
-            tool,
-            &mut self.hints,
-        )
+        min_link_clearance(self.model, world, circle, alpha, tool, &mut self.hints)
     }
 
     /// The branch and starting angle for a session with no state: over every branch, the safe

@@ -2,13 +2,13 @@
 //! the points of a cloud), and the best-first nearest search the clearance queries run on it.
 //!
 //! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
-//! (16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`] consecutive
-//! primitives, and the buckets are the leaves (a power of two of them, padded with empty boxes)
-//! of a complete binary tree stored implicitly in pre-order: a node of a subtree of `h` levels
-//! at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is one
-//! contiguous block and a search that stays in one region of space stays in a few cache lines. Building is a sort plus two linear
-//! passes, O(n log n) and a few allocations; the tree holds no pointers, so a query is an index
-//! walk over two flat arrays.
+//! (16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`]
+//! consecutive primitives, and the buckets are the leaves (a power of two of them, padded with
+//! empty boxes) of a complete binary tree stored implicitly in pre-order: a node of a subtree of
+//! `h` levels at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is
+//! one contiguous block and a search that stays in one region of space stays in a few cache
+//! lines. Building is a radix sort plus linear passes and a few allocations; the tree holds no
+//! pointers, so a query is an index walk over flat arrays.
 //!
 //! **Query.** [`BoxTree::nearest`] visits the nodes whose lower bound (supplied by the caller,
 //! in metres) is below the best value found so far, the nearer child first, and hands each
@@ -17,6 +17,10 @@
 //! nearest search. The work is that of the buckets whose boxes come within the final best value
 //! of the query, plus their ancestors: logarithmic in the number of primitives for a query
 //! away from a surface whose triangles are small against that distance.
+//!
+//! **Starting bound.** Started from the distance to a primitive that is probably nearest (the
+//! nearest of the previous query of the same link), the search skips from the root down every
+//! subtree that cannot beat it, instead of first descending to some leaf to find a bound.
 
 use crate::math::{Mat3, Real, Vec3};
 use crate::world::scene::WorldAabb;

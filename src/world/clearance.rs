@@ -19,7 +19,10 @@
 //! - triangle mesh: the exact segment–triangle distance to the nearest triangle, found by a
 //!   best-first search of the mesh's box tree pruned by the best distance so far and by the
 //!   influence distance (plus r), so its cost grows with the triangles near the link, not with
-//!   the mesh; inside a closed mesh it is negative ([`mesh`](mod@crate::world::mesh));
+//!   the mesh; inside a closed mesh it is negative ([`mesh`](mod@crate::world::mesh)). A
+//!   caller that queries the same links again and again (a resolver session) keeps
+//!   [`NearestHints`]: each search then starts from the distance to the triangle that was
+//!   nearest last time, which changes the work, never the answer;
 //! - point cloud (balls of radius ρ about points c_i): `min_i ‖p*_i − c_i‖ − ρ − r`, by the same
 //!   search over the cloud's box tree;
 //! - convex hull, and a cuboid or cylinder with the core touching or inside: parry3d-f64

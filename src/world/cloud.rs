@@ -68,7 +68,13 @@ impl CloudTree {
     /// `hint` names a sorted point (any value; out of range means none) whose distance starts
     /// the search as its best so far; the answer is the same for any hint. On return it names
     /// the nearest point when one was found.
-    pub(crate) fn nearest(&self, a: &Vec3, b: &Vec3, max: Real, hint: &mut u32) -> Option<CloudHit> {
+    pub(crate) fn nearest(
+        &self,
+        a: &Vec3,
+        b: &Vec3,
+        max: Real,
+        hint: &mut u32,
+    ) -> Option<CloudHit> {
         let seg_box = WorldAabb {
             mins: a.inf(b),
             maxs: a.sup(b),
@@ -162,7 +168,10 @@ mod tests {
             assert_eq!(cloud.points[hint as usize], got.centre);
             // Any hint (the last answer's, a stale one, one out of range) gives the same answer.
             for h in [hint, (hint * 7 + 1) % 3000, u32::MAX - 1] {
-                assert_eq!(cloud.nearest(&a, &b, Real::INFINITY, &mut h.clone()), Some(got));
+                assert_eq!(
+                    cloud.nearest(&a, &b, Real::INFINITY, &mut h.clone()),
+                    Some(got)
+                );
             }
             assert!(
                 (got.distance - want).abs() < 1e-15,
@@ -173,7 +182,11 @@ mod tests {
                 (((a + (b - a) * got.t) - got.centre).norm() - 0.01 - got.distance).abs() < 1e-15
             );
             assert_eq!(cloud.nearest(&a, &b, want - 1e-9, &mut hint.clone()), None);
-            assert!(cloud.nearest(&a, &b, want + 1e-9, &mut hint.clone()).is_some());
+            assert!(
+                cloud
+                    .nearest(&a, &b, want + 1e-9, &mut hint.clone())
+                    .is_some()
+            );
         }
     }
 }

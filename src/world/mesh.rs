@@ -621,7 +621,10 @@ mod tests {
             .collect();
         let mesh = MeshTree::new(&corners, &tris);
         assert!(mesh.is_closed());
-        let hit = |a: Vec3, b: Vec3| mesh.signed_distance(&a, &b, Real::INFINITY, &mut u32::MAX.clone()).unwrap();
+        let hit = |a: Vec3, b: Vec3| {
+            mesh.signed_distance(&a, &b, Real::INFINITY, &mut u32::MAX.clone())
+                .unwrap()
+        };
         // Wholly inside: minus the distance to the nearest face.
         let h = hit(Vec3::new(-0.2, 0.1, 0.3), Vec3::new(0.4, 0.1, 0.3));
         assert!((h.distance + 0.6).abs() < 1e-12, "{h:?}");
@@ -652,8 +655,13 @@ mod tests {
         assert!((h.distance - 0.6).abs() < 1e-12);
         // With a bound below the distance, nothing.
         assert!(
-            mesh.signed_distance(&Vec3::new(3.0, 0.0, 0.0), &Vec3::new(4.0, 0.0, 0.0), 1.5, &mut 3)
-                .is_none()
+            mesh.signed_distance(
+                &Vec3::new(3.0, 0.0, 0.0),
+                &Vec3::new(4.0, 0.0, 0.0),
+                1.5,
+                &mut 3
+            )
+            .is_none()
         );
     }
 }
