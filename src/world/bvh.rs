@@ -342,7 +342,8 @@ impl OrientedBox {
     /// Whether the box contains nothing.
     #[inline]
     pub(crate) fn is_empty(&self) -> bool {
-        !(self.half.x >= 0.0)
+        // NaN half extents count as empty too.
+        self.half.x.is_nan() || self.half.x < 0.0
     }
 
     /// The smallest box with last axis along `normal` (any length; world axes when it is zero
@@ -371,7 +372,7 @@ impl OrientedBox {
 
     /// The world box `b` as an oriented box (the world axes; empty for the empty box).
     pub(crate) fn from_aabb(b: &WorldAabb) -> OrientedBox {
-        if !(b.mins.x <= b.maxs.x) {
+        if b.mins.x.is_nan() || b.maxs.x.is_nan() || b.mins.x > b.maxs.x {
             return OrientedBox::EMPTY;
         }
         let scale = b.mins.amax().max(b.maxs.amax()) + 1.0;
