@@ -3,12 +3,12 @@
 //!
 //! Starts its own `redis-server` on a free port (skips, saying so, without one), then commits
 //! 2000 changes from one `RedisStore` at about 500 Hz while a second one watches, and prints the
-//! delay from each commit's acknowledgement to its arrival at the watcher (p50, p99, max). The
+//! delay from each commit (sent, and acknowledged) to its arrival at the watcher (p50, p99,
+//! max); a change that never arrives fails the bench. The
 //! registry's own work on arrival (rebuilding the world, one atomic swap) comes on top and is
 //! measured by the `resolver` benches' world updates; sessions read the swapped world on their
 //! next command.
 
-use std::collections::HashMap;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
@@ -65,7 +65,9 @@ fn main() {
         }
     };
     let reader = RedisStore::open(&url).unwrap();
-    let arrived: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    // In the order heard: a version the watcher finds already superseded is not told of (the
+    // newer one is, from its own entry), so a change is "heard" when it or a later version is.
+    let arrived: Arc<Mutex<Vec<(u64, Instant)>>> = Arc::default();
     let (tx, rx) = mpsc::channel();
     let seen = arrived.clone();
     reader
@@ -73,7 +75,7 @@ fn main() {
             let now = Instant::now();
             match h {
                 Heard::Put { world, .. } => {
-                    seen.lock().unwrap().insert(world.version, now);
+                    seen.lock().unwrap().push((world.version, now));
                 }
                 Heard::Snapshot(_) => {
                     let _ = tx.send(());
@@ -100,31 +102,82 @@ fn main() {
     let n = 2000;
     let mut acked = Vec::with_capacity(n);
     for _ in 0..n {
+        let sent = Instant::now();
         let v = writer.commit("cell", None, Change::Put(&world)).unwrap();
-        acked.push((v, Instant::now()));
+        acked.push((v, sent, Instant::now()));
         std::thread::sleep(Duration::from_millis(2));
     }
-    std::thread::sleep(Duration::from_millis(200));
+    // Every change is waited for (up to 5 s after the last commit): one heard late is slow, not
+    // lost, and shows in the maximum.
+    let t_end = Instant::now();
+    while t_end.elapsed() < Duration::from_secs(5)
+        && acked
+            .iter()
+            .last()
+            .is_some_and(|(v, ..)| !arrived.lock().unwrap().iter().any(|a| a.0 >= *v))
+    {
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let arrived = arrived.lock().unwrap();
-    let mut delays: Vec<f64> = acked
-        .iter()
-        .map(|(v, t)| {
-            arrived.get(v).map_or(f64::INFINITY, |a| {
-                a.saturating_duration_since(*t).as_secs_f64()
+    assert!(
+        arrived.windows(2).all(|w| w[0].0 < w[1].0),
+        "the watcher heard versions out of order"
+    );
+    // When the watcher first held version `v` or a later one.
+    let heard = |v: u64| {
+        let i = arrived.partition_point(|a| a.0 < v);
+        arrived.get(i).map(|a| a.1)
+    };
+    // The watcher often hears a change before the writer has read its acknowledgement, so the
+    // delay is given from both ends of the commit: from when it was sent (an upper bound that
+    // includes the commit's own round trip) and from its acknowledgement (0 when heard first).
+    let delays = |from_ack: bool| {
+        let mut d: Vec<f64> = acked
+            .iter()
+            .map(|(v, sent, ack)| {
+                let t = if from_ack { ack } else { sent };
+                heard(*v).map_or(f64::INFINITY, |a| {
+                    a.saturating_duration_since(*t).as_secs_f64()
+                })
             })
-        })
-        .collect();
-    delays.sort_by(f64::total_cmp);
-    let pct = |p: f64| delays[((delays.len() - 1) as f64 * p).round() as usize] * 1e3;
-    let missing = delays.iter().filter(|d| d.is_infinite()).count();
+            .collect();
+        d.sort_by(f64::total_cmp);
+        d
+    };
+    let pct = |d: &[f64], p: f64| d[((d.len() - 1) as f64 * p).round() as usize] * 1e3;
+    let (sent, ack) = (delays(false), delays(true));
+    let missing = sent.iter().filter(|d| d.is_infinite()).count();
+    let superseded = acked
+        .iter()
+        .filter(|(v, ..)| !arrived.iter().any(|a| a.0 == *v))
+        .count();
+    let heard_first = acked
+        .iter()
+        .filter(|(v, _, ack)| heard(*v).is_some_and(|a| a <= *ack))
+        .count();
     println!(
-        "propagation (commit acknowledged on one store → heard by another's watcher, {n} changes, loopback): \
-         p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {missing} not heard",
-        pct(0.5),
-        pct(0.99),
-        pct(1.0)
+        "propagation (a commit on one store → heard by another's watcher, {n} changes, loopback): \
+         from the commit sent p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; from its acknowledgement \
+         p99 {:.3} ms, max {:.3} ms ({heard_first} heard before it); {superseded} reached it already superseded by a later \
+         version; {missing} not heard",
+        pct(&sent, 0.5),
+        pct(&sent, 0.99),
+        pct(&sent, 1.0),
+        pct(&ack, 0.99),
+        pct(&ack, 1.0)
     );
     let _ = redis.kill();
     let _ = redis.wait();
+    let lost: Vec<u64> = acked
+        .iter()
+        .filter(|(v, ..)| heard(*v).is_none())
+        .map(|(v, ..)| *v)
+        .collect();
+    assert!(
+        lost.is_empty(),
+        "committed changes never reached the other store's watcher: versions {lost:?} of {:?}..={:?}",
+        acked.first().map(|a| a.0),
+        acked.last().map(|a| a.0)
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
