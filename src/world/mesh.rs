@@ -24,7 +24,7 @@
 //! already found.
 
 use crate::math::{Real, Vec3};
-use crate::world::bvh::{BoxTree, segment_box_lower_bound};
+use crate::world::bvh::{BoxTree, OrientedBox, segment_box_lower_bound};
 use crate::world::scene::WorldAabb;
 
 /// Core-to-triangle distance (metres) at or below which a core segment is taken as touching
@@ -200,6 +200,15 @@ pub(crate) fn segment_triangle(a: &Vec3, b: &Vec3, v: &[Vec3; 3]) -> SegmentTria
     best
 }
 
+/// Triangles up to which a tree node's oriented box is fitted to the vertices themselves.
+const SMALL_NODE: usize = 16;
+
+/// The box that contains nothing.
+const EMPTY_AABB: WorldAabb = WorldAabb {
+    mins: Vec3::new(Real::INFINITY, Real::INFINITY, Real::INFINITY),
+    maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
+};
+
 /// Pseudo-normals of a closed mesh, indexed like the sorted triangles (unnormalised: only
 /// their direction is used, in a sign test).
 #[derive(Debug, Clone)]
@@ -218,6 +227,8 @@ struct PseudoNormals {
 pub(crate) struct MeshTree {
     triangles: Vec<[Vec3; 3]>,
     tree: BoxTree,
+    /// Per tree node, the box along the node's mean normal that the search prunes with.
+    oriented: Vec<OrientedBox>,
     pseudo: Option<PseudoNormals>,
 }
 
@@ -245,11 +256,56 @@ impl MeshTree {
                 maxs: a.sup(&b).sup(&c),
             }
         });
-        let triangles = order.iter().map(|&i| tri(i as usize)).collect();
+        let triangles: Vec<[Vec3; 3]> = order.iter().map(|&i| tri(i as usize)).collect();
+        // Bottom up, per node: the sum of its triangles' area normals, its world box, its
+        // sorted range, and the box it prunes with. That box lies along the normal sum, around
+        // the node's vertices for small nodes and around its children's corners above (linear
+        // in the node count, but looser with every level); whichever of it and the world box
+        // is the smaller is kept, so that the looseness does not compound up the tree.
+        let vertex_box = |ts: &[[Vec3; 3]]| {
+            ts.iter().flatten().fold(EMPTY_AABB, |b, p| WorldAabb {
+                mins: b.mins.inf(p),
+                maxs: b.maxs.sup(p),
+            })
+        };
+        let smaller = |o: OrientedBox, b: &WorldAabb| {
+            let w = OrientedBox::from_aabb(b);
+            if o.volume() < w.volume() { o } else { w }
+        };
+        let oriented = tree
+            .fold(
+                |range| {
+                    let ts = &triangles[range.clone()];
+                    let n = ts
+                        .iter()
+                        .map(|t| (t[1] - t[0]).cross(&(t[2] - t[0])))
+                        .fold(Vec3::zeros(), |s, n| s + n);
+                    let b = vertex_box(ts);
+                    let o = OrientedBox::around(&n, ts.iter().flatten().copied());
+                    (n, b, range.start, range.end, smaller(o, &b))
+                },
+                |&(nl, bl, start, _, l), &(nr, br, _, end, r)| {
+                    let n = nl + nr;
+                    let b = WorldAabb {
+                        mins: bl.mins.inf(&br.mins),
+                        maxs: bl.maxs.sup(&br.maxs),
+                    };
+                    let o = if end - start <= SMALL_NODE {
+                        OrientedBox::around(&n, triangles[start..end].iter().flatten().copied())
+                    } else {
+                        OrientedBox::around(&n, l.corners().chain(r.corners()))
+                    };
+                    (n, b, start, end, smaller(o, &b))
+                },
+            )
+            .into_iter()
+            .map(|(.., o)| o)
+            .collect();
         let pseudo = closed_pseudo_normals(vertices, indices, &order);
         MeshTree {
             triangles,
             tree,
+            oriented,
             pseudo,
         }
     }
@@ -265,34 +321,63 @@ impl MeshTree {
         self.tree.root()
     }
 
+    /// The distance (metres, unsigned) from core segment `a`–`b` to sorted triangle `k`, or
+    /// `None` when `k` is out of range: an upper bound on the distance to the mesh, and so on
+    /// its signed distance, whichever side the core is on.
+    pub(crate) fn distance_to(&self, a: &Vec3, b: &Vec3, k: u32) -> Option<Real> {
+        let tri = self.triangles.get(k as usize)?;
+        Some(segment_triangle(a, b, tri).dist2.sqrt())
+    }
+
     /// The signed distance from core segment `a`–`b` to the mesh when it is ≤ `max`
     /// (metres; may be infinite), else `None`.
     ///
     /// For a closed mesh whose box the segment's box meets, the search is unbounded (a core
     /// deep inside may be far from every triangle); elsewhere it prunes at `max`.
-    pub(crate) fn signed_distance(&self, a: &Vec3, b: &Vec3, max: Real) -> Option<MeshHit> {
+    ///
+    /// `hint` names a sorted triangle (any value; out of range means none) whose distance
+    /// starts the search as its best so far, so that a query near the previous one prunes most
+    /// of the tree from the root; it is only a starting bound, the answer is the same for any
+    /// hint. On return it names the nearest triangle when one was found.
+    pub(crate) fn signed_distance(
+        &self,
+        a: &Vec3,
+        b: &Vec3,
+        max: Real,
+        hint: &mut u32,
+    ) -> Option<MeshHit> {
         let seg_box = WorldAabb {
             mins: a.inf(b),
             maxs: a.sup(b),
         };
         let may_be_inside = self.pseudo.is_some() && seg_box.distance(&self.tree.root()) == 0.0;
         let limit = if may_be_inside { Real::INFINITY } else { max };
+        // The best squared distance so far and its triangle; the tree works in distances.
         let mut found: Option<(usize, SegmentTriangle)> = None;
-        // The tree works in distances; triangles compare squared distances first.
+        let mut best2 = limit * limit;
+        if let Some(tri) = self.triangles.get(*hint as usize) {
+            let st = segment_triangle(a, b, tri);
+            if st.dist2 <= best2 {
+                best2 = st.dist2;
+                found = Some((*hint as usize, st));
+            }
+        }
+        let start = if found.is_some() { best2.sqrt() } else { limit };
         self.tree.nearest(
-            limit,
-            |node| segment_box_lower_bound(a, b, &seg_box, node),
+            start,
+            |i| self.oriented[i].lower_bound(a, b),
             |range, best| {
-                let mut best2 = if best.is_finite() {
-                    best * best
-                } else {
-                    Real::INFINITY
-                };
                 let mut improved = false;
                 for k in range {
                     let tri = &self.triangles[k];
-                    // The triangle's own box first: most of a bucket that survives the
-                    // tree's bound is farther than the best so far.
+                    // Cheap bounds first: the distance to the triangle's plane when the
+                    // segment is wholly on one side (tight beneath the segment), then the
+                    // triangle's own box (tight beside it).
+                    let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
+                    let (da, db) = (n.dot(&(a - tri[0])), n.dot(&(b - tri[0])));
+                    if da * db > 0.0 && da.abs().min(db.abs()).powi(2) > best2 * n.norm_squared() {
+                        continue;
+                    }
                     let tri_box = WorldAabb {
                         mins: tri[0].inf(&tri[1]).inf(&tri[2]),
                         maxs: tri[0].sup(&tri[1]).sup(&tri[2]),
@@ -312,6 +397,7 @@ impl MeshTree {
             },
         );
         let (k, st) = found?;
+        *hint = k as u32;
         let dist = st.dist2.sqrt();
         let p = a + (b - a) * st.s;
         if dist <= TOUCH {
@@ -535,7 +621,10 @@ mod tests {
             .collect();
         let mesh = MeshTree::new(&corners, &tris);
         assert!(mesh.is_closed());
-        let hit = |a: Vec3, b: Vec3| mesh.signed_distance(&a, &b, Real::INFINITY).unwrap();
+        let hit = |a: Vec3, b: Vec3| {
+            mesh.signed_distance(&a, &b, Real::INFINITY, &mut u32::MAX.clone())
+                .unwrap()
+        };
         // Wholly inside: minus the distance to the nearest face.
         let h = hit(Vec3::new(-0.2, 0.1, 0.3), Vec3::new(0.4, 0.1, 0.3));
         assert!((h.distance + 0.6).abs() < 1e-12, "{h:?}");
@@ -560,13 +649,19 @@ mod tests {
                 &Vec3::new(-0.2, 0.1, 0.3),
                 &Vec3::new(0.4, 0.1, 0.3),
                 Real::INFINITY,
+                &mut 0,
             )
             .unwrap();
         assert!((h.distance - 0.6).abs() < 1e-12);
         // With a bound below the distance, nothing.
         assert!(
-            mesh.signed_distance(&Vec3::new(3.0, 0.0, 0.0), &Vec3::new(4.0, 0.0, 0.0), 1.5)
-                .is_none()
+            mesh.signed_distance(
+                &Vec3::new(3.0, 0.0, 0.0),
+                &Vec3::new(4.0, 0.0, 0.0),
+                1.5,
+                &mut 3
+            )
+            .is_none()
         );
     }
 }
