@@ -524,6 +524,9 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             }
             None => None,
         };
+        // The handlers are in place before anyone can know the address: a SIGTERM sent as soon
+        // as `listening on` is read drains the server instead of killing it.
+        let shutdown = shutdown_signal()?;
         {
             use std::io::Write as _;
             let mut out = std::io::stdout().lock();
@@ -562,7 +565,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             tokio::spawn(async move { s.serve_metrics(l, std::future::pending()).await });
         }
         service
-            .serve_with_tls(listener, tls, shutdown_signal())
+            .serve_with_tls(listener, tls, shutdown)
             .await
             .map_err(|e| format!("server: {e}"))?;
         tracing::info!("stopped");
@@ -646,25 +649,28 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// Completes on SIGINT (Ctrl-C) or, on Unix, SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// A future that completes on SIGINT (Ctrl-C) or, on Unix, SIGTERM. The handlers are installed
+/// here, when it is made, not when it is first polled.
+fn shutdown_signal() -> Result<impl std::future::Future<Output = ()>, String> {
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut int =
+            signal(SignalKind::interrupt()).map_err(|e| format!("SIGINT handler: {e}"))?;
+        let mut term =
+            signal(SignalKind::terminate()).map_err(|e| format!("SIGTERM handler: {e}"))?;
+        Ok(async move {
+            tokio::select! {
+                _ = int.recv() => {},
+                _ = term.recv() => {},
             }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
+        })
+    }
     #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => {},
-        () = term => {},
+    {
+        Ok(async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
     }
 }
 

@@ -610,7 +610,10 @@ mod tests {
             (0.031, 1.7, 0.25, 2.5, 0.125)
         );
         let none = settings(&d, Some(&pb::ResolverOptions::default())).unwrap();
-        assert_eq!(none.swing_horizon, d.swing_horizon, "unset keeps the default");
+        assert_eq!(
+            none.swing_horizon, d.swing_horizon,
+            "unset keeps the default"
+        );
         for bad in [-0.1, f64::NAN, f64::INFINITY] {
             let e = settings(
                 &d,
