@@ -229,6 +229,13 @@ struct BenchArgs {
     /// With --viewers: the server's live-view address (`serve --web-addr`), `host:port`.
     #[arg(long)]
     web_addr: Option<String>,
+    /// Run the streams on a world holding a point cloud of this many points, replaced by name
+    /// `--cloud-rate` times a second on another connection while they run (a depth camera).
+    #[arg(long, conflicts_with = "unary")]
+    cloud_points: Option<usize>,
+    /// With --cloud-points: replacements per second.
+    #[arg(long, default_value_t = 30.0, requires = "cloud_points")]
+    cloud_rate: f64,
 }
 
 #[derive(clap::Args)]
@@ -622,6 +629,12 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
                 .map(std::time::Duration::from_millis),
         }),
         viewers: (a.viewers > 0).then(|| (a.viewers, a.web_addr.clone().unwrap_or_default())),
+        cloud: a
+            .cloud_points
+            .map(|points| elbowroom::bench_client::cloud::CloudLoad {
+                points,
+                rate: a.cloud_rate,
+            }),
     };
     let rt = runtime(a.workers)?;
     if a.unary {

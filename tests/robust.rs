@@ -682,6 +682,7 @@ async fn the_background_scenario_runs_heavy_calls_beside_the_streams() {
             deadline: None,
         }),
         viewers: None,
+        cloud: None,
     };
     let r = run_bench(&settings).await.unwrap();
     assert_eq!((r.missing, r.out_of_order), (0, 0), "{}", r.summary());

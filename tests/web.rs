@@ -453,6 +453,7 @@ async fn bench_client_viewers_poll_beside_the_streams() {
         token: None,
         background: None,
         viewers: Some((2, web.to_string())),
+        cloud: None,
     })
     .await
     .unwrap();

@@ -18,6 +18,7 @@ use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use crate::service::pb;
 
 pub mod background;
+pub mod cloud;
 pub mod viewers;
 
 /// What to run.
@@ -54,6 +55,8 @@ pub struct BenchSettings {
     /// Live-view pollers while the streams run: how many, and the web address (`host:port`)
     /// they poll at 30 Hz each.
     pub viewers: Option<(usize, String)>,
+    /// A point cloud replaced at sensor rate in the world the streams run on.
+    pub cloud: Option<cloud::CloudLoad>,
 }
 
 /// What happened.
@@ -79,6 +82,8 @@ pub struct BenchReport {
     pub background: Vec<background::CallReport>,
     /// What the live-view pollers did, and how many there were (`None` without `--viewers`).
     pub viewers: Option<(usize, viewers::ViewerReport)>,
+    /// What the cloud updater did (`None` without `--cloud-points`).
+    pub cloud: Option<(cloud::CloudLoad, cloud::CloudReport)>,
 }
 
 impl BenchReport {
@@ -120,6 +125,11 @@ impl BenchReport {
                 .viewers
                 .as_ref()
                 .map(|(n, r)| r.summary(*n))
+                .unwrap_or_default()
+            + &self
+                .cloud
+                .as_ref()
+                .map(|(l, r)| r.summary(l))
                 .unwrap_or_default()
     }
 }
@@ -251,6 +261,23 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
             tokio::spawn(viewers::run(addr, n, s.token.clone(), stopped)),
         )
     });
+    // The cloud's world exists before the streams start on it; its updater, like the
+    // background, is another client on its own connection.
+    let cloud = match &s.cloud {
+        Some(load) => {
+            cloud::put(channels[0].clone(), s, load, p0).await?;
+            let ch = endpoint(s)?
+                .connect()
+                .await
+                .map_err(|e| format!("connect {}: {e}", s.endpoint))?;
+            let stopped = stop_background.subscribe();
+            Some((
+                *load,
+                tokio::spawn(cloud::run(ch, s.token.clone(), *load, p0, stopped)),
+            ))
+        }
+        None => None,
+    };
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..s.streams {
@@ -269,6 +296,9 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     if let Some((n, v)) = viewers {
         report.viewers = Some((n, v.await.map_err(|e| e.to_string())?));
     }
+    if let Some((load, c)) = cloud {
+        report.cloud = Some((load, c.await.map_err(|e| e.to_string())?));
+    }
     report.rtts.sort_by(f64::total_cmp);
     Ok(report)
 }
@@ -278,7 +308,11 @@ async fn one_stream(ch: Channel, s: BenchSettings, p0: pb::Pose) -> Result<Bench
     tx.send(pb::TeleopRequest {
         msg: Some(pb::teleop_request::Msg::Start(pb::SessionStart {
             robot: s.robot.clone(),
-            world: String::new(),
+            world: if s.cloud.is_some() {
+                cloud::WORLD.into()
+            } else {
+                String::new()
+            },
             options: None,
             seed: s.seed.clone(),
             ..Default::default()
