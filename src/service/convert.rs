@@ -263,7 +263,8 @@ pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
     let points = |f: &str, ps: &[pb::Vec3]| {
         ps.iter()
             .enumerate()
-            .map(|(i, p)| vec3(&format!("{field}.{f}[{i}]"), Some(p)))
+            // The name only on the error path: a cloud or mesh has up to millions of points.
+            .map(|(i, p)| vec3_named(|| format!("{field}.{f}[{i}]"), Some(p)))
             .collect::<Result<Vec<_>, _>>()
     };
     let shape = match o.shape.as_ref() {
@@ -625,6 +626,33 @@ mod tests {
             .unwrap_err();
             assert!(e.to_string().starts_with("options.swing_horizon:"), "{e}");
         }
+    }
+
+    #[test]
+    fn a_bad_point_of_a_cloud_is_named_by_its_index() {
+        let identity = Some(p(0.0, 0.0, 0.0, 1.0));
+        let mut points: Vec<pb::Vec3> = (0..1000)
+            .map(|i| pb::Vec3 {
+                x: f64::from(i) * 1e-3,
+                y: 0.0,
+                z: 0.5,
+            })
+            .collect();
+        let cloud = |points: Vec<pb::Vec3>| pb::Obstacle {
+            name: "scan".into(),
+            world_from_shape: identity,
+            shape: Some(pb::obstacle::Shape::PointCloud(pb::obstacle::PointCloud {
+                points,
+                radius: 0.005,
+            })),
+        };
+        assert!(obstacle("o", &cloud(points.clone())).is_ok());
+        points[737].y = f64::NAN;
+        let e = obstacle("o", &cloud(points)).unwrap_err();
+        assert!(
+            e.to_string().starts_with("o.point_cloud.points[737].y:"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -161,6 +161,21 @@ impl Worlds {
         }
     }
 
+    /// [`Worlds::commit`] of a put of `world`, whose record (a copy of all its geometry as a
+    /// message) is made only when there is a store to take it.
+    fn commit_put(
+        &self,
+        name: &str,
+        expect: u64,
+        world: &World,
+        scope: &WorldScope,
+    ) -> Result<u64, Error> {
+        if self.store.is_none() || name.is_empty() {
+            return Ok(self.next_revision());
+        }
+        self.commit(name, expect, Change::Put(&Self::record(world, scope)))
+    }
+
     fn next_revision(&self) -> u64 {
         self.revision.fetch_add(1, Ordering::AcqRel) + 1
     }
@@ -366,8 +381,7 @@ impl Worlds {
             }
         };
         let expect = if replacing { entry.load().version() } else { 0 };
-        let record = Self::record(&world, &new);
-        match self.commit(name, expect, Change::Put(&record)) {
+        match self.commit_put(name, expect, &world, &new) {
             Ok(v) => world.set_version(v),
             Err(e) => {
                 drop(_guard);
@@ -413,8 +427,7 @@ impl Worlds {
         authorize(&entry.scope())?;
         let mut w = World::clone(&entry.current.load());
         let t = change(&mut w)?;
-        let record = Self::record(&w, &entry.scope());
-        let version = self.commit(name, entry.load().version(), Change::Put(&record))?;
+        let version = self.commit_put(name, entry.load().version(), &w, &entry.scope())?;
         w.set_version(version);
         let w = Arc::new(w);
         entry.current.store(w.clone());
