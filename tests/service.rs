@@ -1040,6 +1040,56 @@ async fn bench_client_replaces_a_cloud_under_running_streams() {
     srv.stop().await;
 }
 
+/// A target 3 cm away at dt = 1 ms is beyond every joint's speed: the reply over gRPC is
+/// TRACKING, says how it moved, and its pose is nearer the target than where the arm was; an
+/// exact reply names no tracking path.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tracking_reply_says_how_it_moved() {
+    let srv = TestServer::start(Limits::default()).await;
+    let ch = srv.channel().await;
+    let f = fk(&ch, "iiwa14", &Q).await;
+    let mut r = RedundancyClient::new(ch);
+    let request = |pose: Option<pb::Pose>, state: Option<pb::SessionState>| pb::ResolveRequest {
+        robot: "iiwa14".into(),
+        base_from_flange: pose,
+        dt: 0.001,
+        preferred_alpha: None,
+        measured: Vec::new(),
+        state,
+        world: String::new(),
+        options: None,
+    };
+    let first = r
+        .resolve(request(f.base_from_flange, None))
+        .await
+        .unwrap()
+        .into_inner();
+    let s1 = first.solution.unwrap();
+    assert_eq!(s1.outcome, pb::Outcome::Ok as i32);
+    assert_eq!(s1.diagnostics.unwrap().tracking_path, "");
+    let start = s1.reached.unwrap();
+    let target = shifted(&start, 0.03);
+    let second = r
+        .resolve(request(Some(target), first.state))
+        .await
+        .unwrap()
+        .into_inner();
+    let s2 = second.solution.unwrap();
+    assert_eq!(s2.outcome, pb::Outcome::Tracking as i32, "{s2:?}");
+    let path = s2.diagnostics.as_ref().unwrap().tracking_path.as_str();
+    assert!(
+        ["geodesic", "elbow_only", "joint_line"].contains(&path),
+        "{path:?}"
+    );
+    let gap = |p: &pb::Pose| {
+        let (a, b) = (p.translation.unwrap(), target.translation.unwrap());
+        ((a.x - b.x).powi(2) + (a.y - b.y).powi(2) + (a.z - b.z).powi(2)).sqrt()
+    };
+    assert!(gap(&s2.reached.unwrap()) <= gap(&start) + 1e-12);
+    assert!((s2.position_error - gap(&s2.reached.unwrap())).abs() < 1e-9);
+    srv.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unary_bench_chains_resolve_calls() {
     use elbowroom::bench_client::run_unary_bench;

@@ -11,6 +11,7 @@ use crate::kinematics::Branch;
 use crate::math::{JointVector, Pose, Real, Vec3};
 use crate::redundancy::{
     ArcSet, Diagnostics, MinClearance, Outcome, Plane, ResolverSettings, SessionState, Solution,
+    TrackingPath,
 };
 use crate::robot::ArmModel;
 use crate::world::{
@@ -508,6 +509,13 @@ pub fn diagnostics_out(d: &Diagnostics) -> pb::Diagnostics {
         world_version: d.world_version,
         qp_solves: d.linearisations,
         qp_certified: d.qp_certified,
+        tracking_path: match d.tracking_path {
+            None => "",
+            Some(TrackingPath::Geodesic) => "geodesic",
+            Some(TrackingPath::ElbowOnly) => "elbow_only",
+            Some(TrackingPath::JointLine) => "joint_line",
+        }
+        .to_owned(),
     }
 }
 
