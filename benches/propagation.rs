@@ -1,7 +1,7 @@
 //! How long a world change committed by one server takes to reach another server's watcher
 //! through the shared store (Redis on loopback): `cargo bench --bench propagation`.
 //!
-//! Starts its own `redis-server` on a free port (skips, saying so, without one), then commits
+//! Starts its own `redis-server` on a free port, as the tests do (skips, saying so, without one), then commits
 //! 2000 changes from one `RedisStore` at about 500 Hz while a second one watches, and prints the
 //! delay from each commit (sent, and acknowledged) to its arrival at the watcher (p50, p99,
 //! max); a change that never arrives fails the bench. The
@@ -9,7 +9,6 @@
 //! measured by the `resolver` benches' world updates; sessions read the swapped world on their
 //! next command.
 
-use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
@@ -17,53 +16,21 @@ use elbowroom::service::pb;
 use elbowroom::service::shared::RedisStore;
 use elbowroom::service::store::{Change, Heard, StoredWorld, WorldStore};
 
+#[path = "../tests/util/redis.rs"]
+#[allow(dead_code)]
+mod redis_server;
+
 fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
-    let Some(bin) = [
-        "/usr/bin/redis-server",
-        "/usr/local/bin/redis-server",
-        "/usr/sbin/redis-server",
-    ]
-    .into_iter()
-    .find(|p| std::path::Path::new(p).is_file()) else {
-        println!("propagation: SKIPPED, no redis-server installed (apt-get install redis-server)");
+    // The tests' private redis-server: its own port and directory, killed when dropped (also
+    // when an assertion below fails).
+    let Some(redis) = redis_server::RedisServer::start("propagation") else {
         return;
     };
-    let dir = std::env::temp_dir().join(format!("elbowroom-propagation-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let mut redis = Command::new(bin)
-        .args([
-            "--port",
-            &port.to_string(),
-            "--bind",
-            "127.0.0.1",
-            "--save",
-            "",
-        ])
-        .args(["--appendonly", "yes", "--appendfsync", "always", "--dir"])
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let url = format!("redis://127.0.0.1:{port}/0");
-    let t0 = Instant::now();
-    let writer = loop {
-        match RedisStore::open(&url) {
-            Ok(s) => break s,
-            Err(e) if t0.elapsed() < Duration::from_secs(10) => {
-                let _ = e;
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            Err(e) => panic!("{e}"),
-        }
-    };
+    let url = redis.url();
+    let writer = RedisStore::open(&url).unwrap();
     let reader = RedisStore::open(&url).unwrap();
     // In the order heard: a version the watcher finds already superseded is not told of (the
     // newer one is, from its own entry), so a change is "heard" when it or a later version is.
@@ -166,8 +133,7 @@ fn main() {
         pct(&ack, 0.99),
         pct(&ack, 1.0)
     );
-    let _ = redis.kill();
-    let _ = redis.wait();
+    drop(redis);
     let lost: Vec<u64> = acked
         .iter()
         .filter(|(v, ..)| heard(*v).is_none())
@@ -179,5 +145,4 @@ fn main() {
         acked.first().map(|a| a.0),
         acked.last().map(|a| a.0)
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
