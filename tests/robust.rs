@@ -4,7 +4,6 @@
 use std::time::Duration;
 
 use elbowroom::service::pb;
-use elbowroom::service::pb::kinematics_client::KinematicsClient;
 use elbowroom::service::pb::redundancy_client::RedundancyClient;
 use elbowroom::service::pb::robots_client::RobotsClient;
 use elbowroom::service::pb::teleop_client::TeleopClient;
@@ -16,7 +15,7 @@ use tonic::Code;
 use tonic::codec::{Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
 use tonic::transport::Channel;
 
-use crate::util::server::{Session, TestServer, pose_cmd, start};
+use crate::util::server::{Session, TestServer, flange, pose_cmd, start};
 
 /// A codec that sends and receives raw message bytes, so a test can put anything on the wire.
 #[derive(Debug, Clone, Copy, Default)]
@@ -74,20 +73,6 @@ async fn raw_unary(
 }
 
 const Q: [f64; 7] = [0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3];
-
-async fn flange(ch: &Channel, robot: &str, q: &[f64]) -> pb::Pose {
-    KinematicsClient::new(ch.clone())
-        .forward_kinematics(pb::ForwardKinematicsRequest {
-            robot: robot.into(),
-            configurations: vec![pb::Joints { q: q.to_vec() }],
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .results[0]
-        .base_from_flange
-        .unwrap()
-}
 
 #[tokio::test]
 async fn malformed_protobuf_is_invalid_argument_naming_the_field() {

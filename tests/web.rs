@@ -11,14 +11,13 @@ use elbowroom::redundancy::Plane;
 use elbowroom::robot::Catalogue;
 use elbowroom::service::ServiceConfig;
 use elbowroom::service::pb;
-use elbowroom::service::pb::kinematics_client::KinematicsClient;
 use elbowroom::world::{Obstacle, ObstacleShape, World};
 use nalgebra::{Translation3, UnitQuaternion};
 use serde_json::Value;
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 
 use crate::util::geometry::IndependentArm;
-use crate::util::server::{Session, TestServer, pose_cmd, start};
+use crate::util::server::{Session, TestServer, flange, pose_cmd, start};
 
 const Q: [f64; 7] = [0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3];
 
@@ -85,20 +84,6 @@ fn cell() -> World {
     .unwrap()
 }
 
-async fn flange_of(srv: &TestServer, robot: &str, q: &[f64; 7]) -> pb::Pose {
-    KinematicsClient::new(srv.channel().await)
-        .forward_kinematics(pb::ForwardKinematicsRequest {
-            robot: robot.into(),
-            configurations: vec![pb::Joints { q: q.to_vec() }],
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .results[0]
-        .base_from_flange
-        .unwrap()
-}
-
 fn nudged(p: pb::Pose, k: u64) -> pb::Pose {
     let mut p = p;
     let t = p.translation.as_mut().unwrap();
@@ -148,7 +133,7 @@ async fn the_page_and_the_json_it_draws_from() {
     let world = cell();
     srv.service.put_world("cell", world.clone(), &[]).unwrap();
     let ch = srv.channel().await;
-    let pose = flange_of(&srv, "paper", &Q).await;
+    let pose = flange(&srv.channel().await, "paper", &Q).await;
     let mut s = Session::open(&ch, start("paper", "cell", &Q))
         .await
         .unwrap();
@@ -209,7 +194,7 @@ async fn the_snapshot_is_the_streams_last_reply() {
     for robot in ["paper", "iiwa14"] {
         let model = cat.get(robot).unwrap();
         let arm = IndependentArm::new(model.spec());
-        let pose = flange_of(&srv, robot, &Q).await;
+        let pose = flange(&srv.channel().await, robot, &Q).await;
         let mut s = Session::open(&ch, start(robot, "cell", &Q)).await.unwrap();
         let mut last = None;
         for k in 1..=40u64 {

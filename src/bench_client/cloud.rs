@@ -17,7 +17,8 @@ use tokio::sync::watch;
 use tonic::transport::Channel;
 
 use super::{BenchSettings, authed};
-use crate::service::pb;
+use crate::math::Pose;
+use crate::service::{convert, pb};
 
 /// The world the streams run on.
 pub const WORLD: &str = "bench-cloud";
@@ -103,15 +104,7 @@ pub fn cloud(p0: &pb::Pose, points: usize, k: u64) -> pb::Obstacle {
     pb::Obstacle {
         name: OBSTACLE.into(),
         // The points are world coordinates already.
-        world_from_shape: Some(pb::Pose {
-            translation: Some(pb::Vec3::default()),
-            rotation: Some(pb::Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                w: 1.0,
-            }),
-        }),
+        world_from_shape: Some(convert::pose_out(&Pose::identity())),
         shape: Some(pb::obstacle::Shape::PointCloud(pb::obstacle::PointCloud {
             points: pts,
             radius: RADIUS,

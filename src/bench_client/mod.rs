@@ -240,6 +240,21 @@ async fn connect(s: &BenchSettings) -> Result<(Vec<Channel>, pb::Pose), String> 
 /// A connection error, or a refused session start (the status's message).
 pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
     let (channels, p0) = connect(s).await?;
+    // The cloud's world is put, and its updater's connection made, before anything starts: a
+    // refusal then leaves nothing running. The updater, like the background load, is another
+    // client on a connection of its own.
+    let cloud_channel = match &s.cloud {
+        Some(load) => {
+            cloud::put(channels[0].clone(), s, load, p0).await?;
+            Some(
+                endpoint(s)?
+                    .connect()
+                    .await
+                    .map_err(|e| format!("connect {}: {e}", s.endpoint))?,
+            )
+        }
+        None => None,
+    };
     // The background load starts first (on its own connection, like another client) and runs
     // until the streams are done.
     let (stop_background, stopped) = tokio::sync::watch::channel(false);
@@ -261,23 +276,13 @@ pub async fn run_bench(s: &BenchSettings) -> Result<BenchReport, String> {
             tokio::spawn(viewers::run(addr, n, s.token.clone(), stopped)),
         )
     });
-    // The cloud's world exists before the streams start on it; its updater, like the
-    // background, is another client on its own connection.
-    let cloud = match &s.cloud {
-        Some(load) => {
-            cloud::put(channels[0].clone(), s, load, p0).await?;
-            let ch = endpoint(s)?
-                .connect()
-                .await
-                .map_err(|e| format!("connect {}: {e}", s.endpoint))?;
-            let stopped = stop_background.subscribe();
-            Some((
-                *load,
-                tokio::spawn(cloud::run(ch, s.token.clone(), *load, p0, stopped)),
-            ))
-        }
-        None => None,
-    };
+    let cloud = s.cloud.zip(cloud_channel).map(|(load, ch)| {
+        let stopped = stop_background.subscribe();
+        (
+            load,
+            tokio::spawn(cloud::run(ch, s.token.clone(), load, p0, stopped)),
+        )
+    });
     let t0 = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..s.streams {

@@ -432,6 +432,18 @@ pub struct Diagnostics {
     pub tracking_path: Option<TrackingPath>,
 }
 
+impl Diagnostics {
+    /// A step's diagnostics before any configuration is evaluated: the world version it saw,
+    /// the joint margins NaN (no configuration yet), the rest empty.
+    fn seen(world_version: u64) -> Diagnostics {
+        Diagnostics {
+            world_version,
+            joint_margins: [Real::NAN; 7],
+            ..Diagnostics::default()
+        }
+    }
+}
+
 /// How a tracking step moved toward its target. Each kind commands an exact IK solution of the
 /// pose it reports, safe and within every limit over the step's dt, and none increases the
 /// position or the orientation error to the target.
@@ -1793,11 +1805,7 @@ impl<'m> Resolver<'m> {
             _ => None,
         };
         let chose_start = self.state.is_none();
-        let mut diag = Diagnostics {
-            world_version: world.version(),
-            joint_margins: [Real::NAN; 7],
-            ..Diagnostics::default()
-        };
+        let mut diag = Diagnostics::seen(world.version());
         let samples = self.settings.fallback_samples;
         // Without a configuration to move from, a refusal is final: classify it exactly now.
         // Otherwise only if the step ends up holding (tracking needs no classification).
@@ -1931,10 +1939,8 @@ impl<'m> Resolver<'m> {
             let advance = dist - (p + TRACK_LENGTH * r);
             if advance > MIN_ADVANCE && geodesic_advance.is_none_or(|g| advance > g) {
                 let mut ldiag = Diagnostics {
-                    world_version: world.version(),
-                    joint_margins: [Real::NAN; 7],
                     continuity_angle: Some(alpha_c),
-                    ..Diagnostics::default()
+                    ..Diagnostics::seen(world.version())
                 };
                 // The full evaluation at the line's pose: the diagnostics (safe arcs, joint
                 // arcs) of what is commanded, and the QP's angle there when it passes; else the
@@ -1971,10 +1977,8 @@ impl<'m> Resolver<'m> {
             // no error grows), with the QP's speed margins toward the target steering it out
             // of what blocks the joints — e.g. a wrist or shoulder singularity.
             let mut sdiag = Diagnostics {
-                world_version: world.version(),
-                joint_margins: [Real::NAN; 7],
                 binding_fraction: Some(hi),
-                ..Diagnostics::default()
+                ..Diagnostics::seen(world.version())
             };
             let saved = self.ahead;
             self.ahead = IkTarget::new(self.model, &base_from_flange).ok();
@@ -2017,11 +2021,9 @@ impl<'m> Resolver<'m> {
         // at the same pose.
         let pose = geodesic(&start, &base_from_flange, s);
         let mut tdiag = Diagnostics {
-            world_version: world.version(),
-            joint_margins: [Real::NAN; 7],
             binding_fraction: Some(hi),
             tracking_path: Some(TrackingPath::Geodesic),
-            ..Diagnostics::default()
+            ..Diagnostics::seen(world.version())
         };
         let found = match self.evaluate(
             world,

@@ -512,7 +512,7 @@ pub fn clearance_and_slope_into<E: Extend<PairSlope>>(
     influence: Real,
     out: &mut E,
 ) -> (Option<PairSlope>, usize) {
-    links_clearance_and_slope_into(
+    hinted_clearance_and_slope_into(
         scene,
         model,
         circle,
@@ -520,31 +520,14 @@ pub fn clearance_and_slope_into<E: Extend<PairSlope>>(
         tool_base,
         &Link::ALL,
         influence,
+        &mut NearestHints::default(),
         out,
     )
 }
 
 /// [`clearance_and_slope_into`] for the links in `which` only (the resolver's rows leave out
-/// the hand, whose clearance does not depend on α, and so save a search of every mesh).
-#[allow(clippy::too_many_arguments)]
-pub fn links_clearance_and_slope_into<E: Extend<PairSlope>>(
-    scene: &Scene,
-    model: &ArmModel,
-    circle: &ElbowCircle,
-    alpha: Real,
-    tool_base: &Vec3,
-    which: &[Link],
-    influence: Real,
-    out: &mut E,
-) -> (Option<PairSlope>, usize) {
-    let mut hints = NearestHints::default();
-    hinted_clearance_and_slope_into(
-        scene, model, circle, alpha, tool_base, which, influence, &mut hints, out,
-    )
-}
-
-/// [`links_clearance_and_slope_into`] with the searches started from, and updating, `hints`
-/// (see [`hinted_clearance_into`]).
+/// the hand, whose clearance does not depend on α), with the searches started from, and
+/// updating, `hints` (see [`hinted_clearance_into`]).
 #[allow(clippy::too_many_arguments)]
 pub fn hinted_clearance_and_slope_into<E: Extend<PairSlope>>(
     scene: &Scene,

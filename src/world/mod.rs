@@ -18,7 +18,7 @@ pub use clearance::{
     ClearanceReport, ClearanceSummary, HINTED_OBSTACLES, Link, LinkCapsule, LinkCapsules,
     NearestHints, PairClearance, PairSlope, SlopeReport, clearance, clearance_and_slope,
     clearance_and_slope_into, clearance_into, hinted_clearance_and_slope_into,
-    hinted_clearance_into, links_clearance_and_slope_into, links_clearance_into, min_clearance,
+    hinted_clearance_into, links_clearance_into, min_clearance,
 };
 pub use scene::{Obstacle, ObstacleShape, Scene, SceneError, WorldAabb};
 pub mod environment;

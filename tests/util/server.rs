@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use elbowroom::robot::Catalogue;
 use elbowroom::service::pb;
+use elbowroom::service::pb::kinematics_client::KinematicsClient;
 use elbowroom::service::pb::teleop_client::TeleopClient;
 use elbowroom::service::{Limits, Service, ServiceConfig};
 use tokio::sync::{mpsc, oneshot};
@@ -181,4 +182,19 @@ pub(crate) fn spawn_serve_with(
         .expect(&line)
         .to_owned();
     (child, addr)
+}
+
+/// The flange pose of configuration `q` (robot convention, rad) of `robot`, by the server's FK.
+pub(crate) async fn flange(ch: &Channel, robot: &str, q: &[f64]) -> pb::Pose {
+    KinematicsClient::new(ch.clone())
+        .forward_kinematics(pb::ForwardKinematicsRequest {
+            robot: robot.into(),
+            configurations: vec![pb::Joints { q: q.to_vec() }],
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .results[0]
+        .base_from_flange
+        .unwrap()
 }
