@@ -142,7 +142,7 @@ impl Worlds {
     /// absent): committed to the store first when there is one (which then gives the version),
     /// else the next local revision. An unnamed private world never reaches the store.
     fn commit(&self, name: &str, expect: u64, change: Change<'_>) -> Result<u64, Error> {
-        let (Some(store), false) = (&self.store, name.is_empty()) else {
+        let Some(store) = self.store_for(name) else {
             return Ok(self.next_revision());
         };
         let version = store
@@ -170,10 +170,16 @@ impl Worlds {
         world: &World,
         scope: &WorldScope,
     ) -> Result<u64, Error> {
-        if self.store.is_none() || name.is_empty() {
+        if self.store_for(name).is_none() {
             return Ok(self.next_revision());
         }
         self.commit(name, expect, Change::Put(&Self::record(world, scope)))
+    }
+
+    /// The store a change of world `name` goes to: none without a store, and none for an
+    /// unnamed private world.
+    fn store_for(&self, name: &str) -> Option<&dyn WorldStore> {
+        self.store.as_deref().filter(|_| !name.is_empty())
     }
 
     fn next_revision(&self) -> u64 {
