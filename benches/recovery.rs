@@ -25,12 +25,22 @@
 //! FK and capsules); sessions whose final target has none are counted apart ("+n
 //! unreachable"). With `-- --why`, each session that never became exact again is listed with
 //! what its last 500 steps answered.
+//!
+//! A second table puts the free-space families (b) beside a first-order differential-IK tracker
+//! run on the same targets within the same joint limits and speeds
+//! (`elbowroom::redundancy::descent::joint_step` each period, "exact" within 10⁻⁶ m and rad):
+//! over all paths, and over the paths whose every target (every 25th checked) has a
+//! configuration inside the position limits on the seed's branch. Its third column is the share
+//! of targets with none on the seed's branch and with none on any branch: where no tracker
+//! within these limits can be exact.
 
 use std::time::Instant;
 
 use elbowroom::kinematics::{Branch, IkTarget, arm_points, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
-use elbowroom::redundancy::{Command, Outcome, Plane, Resolver, ResolverSettings, pose_error};
+use elbowroom::redundancy::{
+    Command, Outcome, Plane, Resolver, ResolverSettings, descent, pose_error,
+};
 use elbowroom::robot::{ArmModel, preset};
 use elbowroom::world::{LinkCapsules, Obstacle, ObstacleShape, World, clearance};
 use nalgebra::{Translation3, UnitQuaternion};
@@ -71,6 +81,7 @@ fn wave_path(start: &Pose, speed: Real, steps: usize, rng: &mut StdRng) -> Vec<P
 
 /// One scenario: a seed configuration, a target per step, a world per step, and the step at
 /// which the target stops moving (it stands still from there to the end).
+#[derive(Clone)]
 struct Scenario {
     q0: JointVector,
     targets: Vec<Pose>,
@@ -316,6 +327,159 @@ fn clear(arm: &ArmModel, world: &World, q: &JointVector, safety: Real) -> bool {
     planes_ok && c.summary.min.is_none_or(|m| m.value >= safety)
 }
 
+/// The first-order differential-IK tracker the resolver is compared with on the free-space
+/// families: each period the joints take `descent::joint_step` (damped least squares on the
+/// flange Jacobian inside each joint's speed box and position limits, rotations weighted
+/// 0.1 m/rad) toward the target. It knows no branch, no elbow angle and no α rate: it goes
+/// wherever the least-squares step takes the joints, so it shows what the joints alone can do
+/// on the same targets within the same limits.
+fn baseline_step(arm: &ArmModel, q: &JointVector, target: &Pose) -> JointVector {
+    q + descent::joint_step(arm, q, target, DT, 0.1, 1.0)
+}
+
+/// The baseline tracker's row of `s`: lag and recovery measured as for the resolver, "exact"
+/// meaning within 10⁻⁶ m and 10⁻⁶ rad.
+fn run_baseline(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
+    let mut q = s.q0;
+    let mut exact_at = None;
+    let mut q_at_stop = None;
+    for (k, target) in s.targets.iter().enumerate() {
+        if k == s.stop {
+            q_at_stop = Some(q);
+        }
+        let t0 = Instant::now();
+        let next = baseline_step(arm, &q, target);
+        fam.times_us.push(t0.elapsed().as_secs_f64() * 1e6);
+        fam.steps += 1;
+        let (dp, dr) = pose_error(&forward_kinematics(arm, &next), target);
+        fam.lag_mm.push(dp * 1e3);
+        fam.lag_mrad.push(dr * 1e3);
+        if dp < 1e-6 && dr < 1e-6 {
+            fam.exact += 1;
+            if k >= s.stop && exact_at.is_none() {
+                exact_at = Some(k);
+            }
+        } else if k >= s.stop {
+            exact_at = None;
+        }
+        if !arm.within_limits(&next) {
+            fam.v_limits += 1;
+        }
+        let v = arm.velocity_limits();
+        if (0..7).any(|j| angle_diff(next[j], q[j]).abs() > v[j] * DT * (1.0 + 1e-12)) {
+            fam.v_speed += 1;
+        }
+        q = next;
+    }
+    match (exact_at, q_at_stop) {
+        (Some(at), Some(qs)) => {
+            fam.catch_up_ms.push((at - s.stop) as Real * DT * 1e3);
+            let v = arm.velocity_limits();
+            let t = (0..7)
+                .map(|j| angle_diff(q[j], qs[j]).abs() / v[j])
+                .fold(0.0, Real::max);
+            fam.min_ms.push(t * 1e3);
+        }
+        _ => fam.never += 1,
+    }
+}
+
+/// Where a free-space path's targets can be reached at all: the fraction of its targets
+/// (every 25th) with no configuration inside the position limits on the seed's branch, and on
+/// no branch at all (180 elbow angles sampled per branch, each re-checked by FK).
+fn unreachable_share(arm: &ArmModel, s: &Scenario) -> (Real, Real) {
+    let branch = Branch::of(&s.q0);
+    let reach = |pose: &Pose, b: Branch| {
+        IkTarget::new(arm, pose).is_ok_and(|t| {
+            (0..180).any(|k| {
+                let q = t.solve_branch(arm, -PI + 2.0 * PI * k as Real / 180.0, b).q;
+                arm.within_limits(&q) && pose_error(&forward_kinematics(arm, &q), pose).0 < 1e-9
+            })
+        })
+    };
+    let (mut n, mut off_branch, mut off_all) = (0, 0, 0);
+    for t in s.targets.iter().step_by(25) {
+        n += 1;
+        if !reach(t, branch) {
+            off_branch += 1;
+            if !Branch::ALL.iter().any(|&b| reach(t, b)) {
+                off_all += 1;
+            }
+        }
+    }
+    (off_branch as Real / n as Real, off_all as Real / n as Real)
+}
+
+/// The free-space families side by side with the first-order baseline tracker, over all paths
+/// and over the paths whose every target stays reachable on the seed's branch. Returns the
+/// baseline's violations (it keeps its limits by construction; the bench checks that too).
+fn compare_free_paths(arm: &ArmModel, families: &[(&str, Vec<Scenario>)]) -> usize {
+    println!();
+    println!(
+        "| free-space family | paths | targets off the seed's branch / off every branch | tracker | exact | lag max / mean (mm) | lag max / mean (mrad) | stop → exact (ms) | never exact again |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut violations = 0;
+    for (label, paths) in families {
+        let shares: Vec<(Real, Real)> = paths.iter().map(|s| unreachable_share(arm, s)).collect();
+        let on_branch: Vec<&Scenario> = paths
+            .iter()
+            .zip(&shares)
+            .filter(|(_, sh)| sh.0 == 0.0)
+            .map(|(s, _)| s)
+            .collect();
+        let mean_off = |i: usize| {
+            100.0
+                * shares
+                    .iter()
+                    .map(|sh| if i == 0 { sh.0 } else { sh.1 })
+                    .sum::<Real>()
+                / shares.len() as Real
+        };
+        for (which, set) in [
+            ("all", paths.iter().collect::<Vec<_>>()),
+            ("staying on the branch", on_branch),
+        ] {
+            if set.is_empty() {
+                continue;
+            }
+            let off = if which == "all" {
+                format!("{:.1} % / {:.1} %", mean_off(0), mean_off(1))
+            } else {
+                "0 % / 0 %".into()
+            };
+            for tracker in ["resolver", "baseline"] {
+                let mut fam = Family::default();
+                for s in &set {
+                    if tracker == "resolver" {
+                        run(arm, s, &mut fam);
+                    } else {
+                        run_baseline(arm, s, &mut fam);
+                    }
+                }
+                violations += fam.v_limits + fam.v_speed;
+                println!(
+                    "| {label} | {} ({which}) | {off} | {tracker} | {:.1} % | {:.1} / {:.1} | {:.1} / {:.1} | {} | {} of {} |",
+                    set.len(),
+                    100.0 * fam.exact as Real / fam.steps as Real,
+                    max(&fam.lag_mm),
+                    mean(&fam.lag_mm),
+                    max(&fam.lag_mrad),
+                    mean(&fam.lag_mrad),
+                    if fam.catch_up_ms.is_empty() {
+                        "–".into()
+                    } else {
+                        format!("{:.0}", max(&fam.catch_up_ms))
+                    },
+                    fam.never + fam.never_unreachable,
+                    set.len(),
+                );
+            }
+        }
+    }
+    violations
+}
+
 fn pct(v: &mut [Real], p: Real) -> Real {
     if v.is_empty() {
         return Real::NAN;
@@ -474,8 +638,10 @@ fn main() {
 
     // (b) random smooth paths at 1×, 2.5×, 5× a comfortable 0.2 m/s.
     let mut with_balls = Vec::new();
+    let mut free_paths: Vec<(&str, Vec<Scenario>)> = Vec::new();
     for (factor, label) in [(1.0, "1×"), (2.5, "2.5×"), (5.0, "5×")] {
         let mut fam = Family::default();
+        let mut these = Vec::new();
         for _ in 0..runs {
             let q0 = regular_q(&arm, &mut rng);
             let mut targets =
@@ -490,10 +656,12 @@ fn main() {
             };
             run(&arm, &s, &mut fam);
             if factor == 2.5 {
-                with_balls.push(s);
+                with_balls.push(s.clone());
             }
+            these.push(s);
         }
         violations += print(&format!("(b) smooth paths {label}, free space"), &mut fam);
+        free_paths.push((label, these));
     }
 
     // (c) the 2.5× paths with 16 balls near the links.
@@ -595,6 +763,7 @@ fn main() {
         n += 1;
     }
     violations += print("(e) a wall closing on the elbow at 0.25 m/s", &mut fam);
+    violations += compare_free_paths(&arm, &free_paths);
     // Every commanded configuration is re-checked independently: the resolver's guarantees
     // hold in every family, whatever its recovery figures.
     assert_eq!(violations, 0, "commanded configurations violated a limit");

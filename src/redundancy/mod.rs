@@ -4,6 +4,8 @@
 //! - [`planes`]: safe-side half-spaces and the elbow arcs that keep the links on their safe side.
 //! - [`joint_limits`]: the exact elbow arcs inside any per-joint bounds (the joint limits, or
 //!   what the speed limits reach in one period), per IK branch.
+//! - [`descent`]: the first-order differential-IK step toward a pose inside the speed box and
+//!   position limits (the recovery bench's reference tracker).
 //! - `continuity`: the continuous elbow coordinate between consecutive poses (the previous
 //!   elbow projected onto the new circle) and the elbow displacement a step allows.
 //! - [`path`]: whole-path planning: a DP corridor, one sparse QP, per-waypoint outcomes.
@@ -11,6 +13,7 @@
 
 pub mod arcs;
 mod continuity;
+pub mod descent;
 pub mod joint_limits;
 pub mod path;
 pub mod planes;
