@@ -23,7 +23,9 @@
 //! counts the sessions not exact at their end among those whose final target has a safe
 //! configuration on the seed's branch (720 elbow angles sampled, re-checked by the bench's own
 //! FK and capsules); sessions whose final target has none are counted apart ("+n
-//! unreachable"). With `-- --why`, each session that never became exact again is listed with
+//! unreachable"), and so are sessions whose final target no tracker could reach in the time
+//! the scenario stands still: the least time at full joint speed from where the arm was when
+//! the target stopped to any of those safe configurations is longer ("+n still on its way"). With `-- --why`, each session that never became exact again is listed with
 //! what its last 500 steps answered.
 //!
 //! A second table puts the free-space families (b) beside a first-order differential-IK tracker
@@ -102,6 +104,9 @@ struct Family {
     /// Sessions never exact again whose final target has no safe configuration on the seed's
     /// branch at all (no resolver could be exact there).
     never_unreachable: usize,
+    /// Sessions not exact at their end whose final target needs more time at full joint speed
+    /// (from where the arm was when the target stopped) than the scenario stands still.
+    too_short: usize,
     times_us: Vec<Real>,
     v_limits: usize,
     v_speed: usize,
@@ -198,18 +203,34 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
             fam.min_ms.push(t * 1e3);
         }
         _ => {
-            if end_safe {
-                fam.never += 1;
-            } else {
+            // The least time any tracker needs from where the arm was when the target stopped
+            // to a safe configuration of the final target, joints at full speed.
+            let need = q_at_stop.and_then(|qs| {
+                soonest(
+                    arm,
+                    s.worlds.last().unwrap(),
+                    s.targets.last().unwrap(),
+                    Branch::of(&s.q0),
+                    &qs,
+                )
+            });
+            let had = (s.targets.len() - s.stop) as Real * DT;
+            let note = if !end_safe {
                 fam.never_unreachable += 1;
-            }
+                "(final target has no safe configuration) ".to_owned()
+            } else if need.is_some_and(|t| t > had) {
+                fam.too_short += 1;
+                format!(
+                    "(needs at least {:.0} ms at full joint speed, had {:.0}) ",
+                    need.unwrap_or(0.0) * 1e3,
+                    had * 1e3
+                )
+            } else {
+                fam.never += 1;
+                String::new()
+            };
             fam.why.push(format!(
-                "{}ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
-                if end_safe {
-                    ""
-                } else {
-                    "(final target has no safe configuration) "
-                },
+                "{note}ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
                 last_err.0 * 1e3,
                 last_err.1 * 1e3
             ));
@@ -220,17 +241,49 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
 /// Whether `pose` has a configuration on `branch` within the position limits and clear of
 /// `world` (720 elbow angles sampled, each re-checked with the bench's own FK and capsules).
 fn safe_at(arm: &ArmModel, world: &World, pose: &Pose, branch: Branch) -> bool {
-    let Ok(t) = IkTarget::new(arm, pose) else {
-        return false;
-    };
-    (0..720).any(|k| {
+    safe_configurations(arm, world, pose, branch)
+        .next()
+        .is_some()
+}
+
+/// The least time (seconds) the joints need at full speed from `from` to a safe configuration
+/// of `pose` on `branch` (those of [`safe_at`]), `None` when there is none.
+fn soonest(
+    arm: &ArmModel,
+    world: &World,
+    pose: &Pose,
+    branch: Branch,
+    from: &JointVector,
+) -> Option<Real> {
+    let v = arm.velocity_limits();
+    safe_configurations(arm, world, pose, branch)
+        .map(|q| {
+            (0..7)
+                .map(|j| angle_diff(q[j], from[j]).abs() / v[j])
+                .fold(0.0, Real::max)
+        })
+        .min_by(Real::total_cmp)
+}
+
+/// The configurations of `pose` on `branch` at 720 elbow angles that are within the position
+/// limits, reach the pose and clear `world`, by the bench's own FK and capsules.
+fn safe_configurations<'a>(
+    arm: &'a ArmModel,
+    world: &'a World,
+    pose: &'a Pose,
+    branch: Branch,
+) -> impl Iterator<Item = JointVector> + 'a {
+    let t = IkTarget::new(arm, pose).ok();
+    (0..720).filter_map(move |k| {
         let q = t
+            .as_ref()?
             .solve_branch(arm, -PI + 2.0 * PI * k as Real / 720.0, branch)
             .q;
-        arm.within_limits(&q)
+        (arm.within_limits(&q)
             && (forward_kinematics(arm, &q).translation.vector - pose.translation.vector).norm()
                 < 1e-9
-            && clear(arm, world, &q, ResolverSettings::default().safety_distance)
+            && clear(arm, world, &q, ResolverSettings::default().safety_distance))
+        .then_some(q)
     })
 }
 
@@ -471,7 +524,7 @@ fn compare_free_paths(arm: &ArmModel, families: &[(&str, Vec<Scenario>)]) -> usi
                     } else {
                         format!("{:.0}", max(&fam.catch_up_ms))
                     },
-                    fam.never + fam.never_unreachable,
+                    fam.never + fam.never_unreachable + fam.too_short,
                     set.len(),
                 );
             }
@@ -517,11 +570,14 @@ fn print(name: &str, f: &mut Family) -> usize {
             } else {
                 format!("0 of {of}")
             };
-            if f.never_unreachable > 0 {
-                format!("{main} (+{} unreachable)", f.never_unreachable)
-            } else {
-                main
+            let mut cell = main;
+            if f.too_short > 0 {
+                cell += &format!(" (+{} still on its way)", f.too_short);
             }
+            if f.never_unreachable > 0 {
+                cell += &format!(" (+{} unreachable)", f.never_unreachable);
+            }
+            cell
         },
         f.held,
         pct(&mut f.times_us, 0.5),
