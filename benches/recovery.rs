@@ -40,13 +40,14 @@ use std::time::Instant;
 
 use elbowroom::kinematics::{Branch, IkTarget, arm_points, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
-use elbowroom::redundancy::{
-    Command, Outcome, Plane, Resolver, ResolverSettings, descent, pose_error,
-};
+use elbowroom::redundancy::{Command, Outcome, Resolver, ResolverSettings, descent, pose_error};
 use elbowroom::robot::{ArmModel, preset};
 use elbowroom::world::{LinkCapsules, Obstacle, ObstacleShape, World, clearance};
 use nalgebra::{Translation3, UnitQuaternion};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+#[path = "../tests/util/walls.rs"]
+mod walls;
 
 const DT: Real = 1e-3;
 
@@ -284,66 +285,6 @@ fn safe_configurations<'a>(
                 < 1e-9
             && clear(arm, world, &q, ResolverSettings::default().safety_distance))
         .then_some(q)
-    })
-}
-
-/// Whether the elbow can escape the closing walls of `worlds` (one per period, each closer than
-/// the last) at the fixed `pose`: on a grid of elbow angles one α-rate step apart, the elbow
-/// leaves the seed's angle in either direction at the fastest its α rate and every joint's
-/// speed allow (each grid step takes `max(Δα / (α_rate·dt), max_j |Δq_j| / (v_j·dt))`
-/// periods, fractions allowed), and must find every angle it passes inside the position limits
-/// and clear of that period's wall, until it reaches one clear of the last wall. As the walls
-/// only close in, leaving as early as possible is the best any resolver can do; the fractional
-/// periods make it a slight relaxation, so a session that fails it has no safe continuation.
-fn escape_exists(arm: &ArmModel, worlds: &[World], pose: &Pose, q0: &JointVector) -> bool {
-    let Ok(t) = IkTarget::new(arm, pose) else {
-        return false;
-    };
-    let rate = ResolverSettings::default().alpha_rate;
-    let n = (2.0 * PI / (rate * DT)).ceil() as usize;
-    let width = 2.0 * PI / n as Real;
-    let branch = Branch::of(q0);
-    let rr = arm.link_radii();
-    let wb = arm.world_from_base();
-    let tool = (pose * arm.flange_from_tool()).translation.vector;
-    let a0 = elbowroom::kinematics::elbow_angle(arm, q0);
-    let angle = |k: isize| a0 + k as Real * width;
-    let config = |k: isize| t.solve_branch(arm, angle(k), branch).q;
-    let safety = ResolverSettings::default().safety_distance;
-    let clear_of = |world: &World, q: &JointVector| {
-        if !arm.within_limits(q) {
-            return false;
-        }
-        let p = arm_points(arm, q);
-        let w = |v: Vec3| (wb * nalgebra::Point3::from(v)).coords;
-        let (s, e, wr, tl) = (w(p.shoulder), w(p.elbow), w(p.wrist), w(tool));
-        world.planes().iter().all(|pl| {
-            [(s, e, rr.upper_arm), (e, wr, rr.forearm), (wr, tl, rr.hand)]
-                .iter()
-                .all(|(a, b, r)| pl.signed_distance(a).min(pl.signed_distance(b)) >= r + safety)
-        })
-    };
-    let v = arm.velocity_limits();
-    let last = worlds.last().unwrap();
-    [1isize, -1].iter().any(|&dir| {
-        let (mut k, mut periods, mut q) = (0isize, 0.0, config(0));
-        for _ in 0..n {
-            let w = &worlds[(periods as usize).min(worlds.len() - 1)];
-            if !clear_of(w, &q) {
-                return false;
-            }
-            if clear_of(last, &q) {
-                return true;
-            }
-            let next = config(k + dir);
-            let joints = (0..7)
-                .map(|j| angle_diff(next[j], q[j]).abs() / (v[j] * DT))
-                .fold(1.0, Real::max);
-            periods += joints;
-            k += dir;
-            q = next;
-        }
-        false
     })
 }
 
@@ -767,48 +708,16 @@ fn main() {
     let mut n = 0;
     while n < runs {
         let q0 = regular_q(&arm, &mut rng);
-        let pose = forward_kinematics(&arm, &q0);
-        let c = elbowroom::kinematics::IkTarget::new(&arm, &pose)
-            .unwrap()
-            .circle;
-        let e = c.point(elbowroom::kinematics::elbow_angle(&arm, &q0));
-        let out = (e - c.center).normalize();
-        // The wall's safe side faces the axis; it starts 0.15 m beyond the elbow and stops
-        // 0.3 R short of the axis on the elbow's side, or 1 cm beyond where the shoulder, the
-        // wrist and the tool (which no elbow angle moves) are just clear of it.
-        let rr = arm.link_radii();
-        let tool = (pose * arm.flange_from_tool()).translation.vector;
-        let fixed = [
-            ((c.shoulder - c.center).dot(&out), rr.upper_arm),
-            ((c.wrist - c.center).dot(&out), rr.forearm.max(rr.hand)),
-            ((tool - c.center).dot(&out), rr.hand),
-        ]
-        .iter()
-        .map(|(x, r)| x + r + ResolverSettings::default().safety_distance)
-        .fold(Real::NEG_INFINITY, Real::max);
-        let stop_at = (0.3 * c.radius).max(fixed + 0.01);
-        if c.radius < 0.15 || stop_at > 0.8 * c.radius {
+        // Only walls that leave a safe continuation: an elbow that leaves at once, one way or
+        // the other, as fast as its α rate and joint speeds allow, stays clear and ends clear
+        // of the last wall.
+        let Some(wall) = walls::closing_wall(&arm, &q0, DT) else {
+            continue;
+        };
+        if !walls::escapes(&arm, &wall, DT).contains(&true) {
             continue;
         }
-        let start_at = c.radius + 0.15;
-        let steps = ((start_at - stop_at) / 0.25 / DT) as usize;
-        let wb = arm.world_from_base();
-        let worlds: Vec<World> = (0..steps + 1000)
-            .map(|k| {
-                let d = (start_at - 0.25 * k as Real * DT).max(stop_at);
-                let point = c.center + out * d;
-                let n_w = wb.rotation * (-out);
-                let p_w = wb * nalgebra::Point3::from(point);
-                let mut w = World::new();
-                w.set_planes(vec![Plane::new(n_w, -n_w.dot(&p_w.coords)).unwrap()]);
-                w
-            })
-            .collect();
-        // Only walls that leave a safe continuation: an elbow that leaves at once, as fast as
-        // its α rate and joint speeds allow, stays clear and ends clear of the last wall.
-        if !escape_exists(&arm, &worlds, &pose, &q0) {
-            continue;
-        }
+        let (pose, steps, worlds) = (wall.pose, wall.stop, wall.worlds);
         let s = Scenario {
             q0,
             targets: vec![pose; steps + 1000],

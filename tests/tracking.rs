@@ -8,7 +8,7 @@
 
 use crate::resolver::random_world;
 use crate::util::geometry::{IndependentArm, array};
-use crate::util::{Rng, TOL, check_safe, random_q, test_arms};
+use crate::util::{Rng, TOL, check_safe, random_q, test_arms, walls};
 use elbowroom::kinematics::{Branch, IkTarget, elbow_angle, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::redundancy::{
@@ -558,4 +558,65 @@ mod classification {
         }
         assert!(rate >= 2 && none >= 2, "rate {rate}, none {none}");
     }
+}
+
+/// A wall closing in on the elbow at 0.25 m/s while the flange stands still, on walls with
+/// exactly one way out (by the walls module's own race of the elbow against the wall at the α
+/// rate and the joints' speeds): the elbow leaves that way in time. Every reply passes
+/// [`check_reply`], none holds, and the session ends exact. Leaving toward the nearer clear
+/// angle, or the way the clearance gradient points, loses some of these walls.
+#[test]
+fn a_closing_wall_is_escaped_the_only_way_out() {
+    let model = preset("iiwa14").unwrap();
+    let settings = ResolverSettings::default();
+    let mut rng = Rng::new(0x7AC_0005);
+    let (mut walls_run, mut ways_used) = (0, [0, 0]);
+    for _ in 0..400 {
+        if walls_run == 5 {
+            break;
+        }
+        let q0 = random_q(&model, &mut rng, 0.3);
+        if [1, 3, 5].iter().any(|&j| q0[j].abs() < 0.3) {
+            continue;
+        }
+        let Some(wall) = walls::closing_wall(&model, &q0, DT) else {
+            continue;
+        };
+        let ways = walls::escapes(&model, &wall, DT);
+        if ways[0] == ways[1] {
+            continue;
+        }
+        walls_run += 1;
+        ways_used[usize::from(ways[1])] += 1;
+        let mut r = Resolver::new(&model, settings.clone()).unwrap();
+        r.seed(&q0, wall.worlds[0].version());
+        let mut prev = q0;
+        let mut last = Outcome::Ok;
+        for (k, world) in wall.worlds.iter().enumerate() {
+            let sol = r.step(world, &Command::new(wall.pose, DT)).unwrap();
+            check_reply(&model, world, &settings, &prev, &wall.pose, DT, &sol)
+                .unwrap_or_else(|e| panic!("wall {walls_run} step {k}: {e}"));
+            assert!(
+                matches!(sol.outcome, Outcome::Ok | Outcome::Tracking),
+                "wall {walls_run} (only way out: {}) held at step {k} of {} (the wall stops at {}): {} {:?}",
+                if ways[0] {
+                    "increasing α"
+                } else {
+                    "decreasing α"
+                },
+                wall.worlds.len(),
+                wall.stop,
+                sol.outcome.name(),
+                sol.binding
+            );
+            prev = sol.q.expect("a moving reply has q");
+            last = sol.outcome;
+        }
+        assert_eq!(last, Outcome::Ok, "wall {walls_run} does not end exact");
+    }
+    assert_eq!(walls_run, 5, "too few walls with one way out");
+    assert!(
+        ways_used[0] > 0 && ways_used[1] > 0,
+        "one way only: {ways_used:?}"
+    );
 }

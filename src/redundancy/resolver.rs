@@ -26,6 +26,10 @@ use crate::world::{
     hinted_clearance_and_slope_into, hinted_clearance_into, min_clearance, plane_in_base,
 };
 
+/// The elbow-angle step (radians) of the race that picks which way the elbow leaves planes
+/// closing on it ([`Resolver::swing_direction`]): 315 steps a turn each way.
+const SWING_STEP: Real = 0.02;
+
 /// How far inside a safe arc's ends the solution is kept (radians), so that a QP answer on the
 /// boundary (feasible only to the solver's tolerance) is still strictly safe.
 pub const ARC_INSET: Real = 1e-8;
@@ -147,9 +151,10 @@ pub struct ResolverSettings {
     /// Swing-ahead horizon, seconds (≥ 0; 0 turns it off): when the world's planes move
     /// between two commands, each is extrapolated at its last velocity (normal and offset
     /// alike, measured over the last dt) this far ahead, and the elbow is kept inside the
-    /// elbow angles clear of those predicted planes, or moved toward the nearest of them as
-    /// fast as the feasible set allows, so it swings out of the way of a plane closing on it
-    /// before the plane arrives. Only the choice inside the exact feasible set changes: every
+    /// elbow angles clear of those predicted planes, or moved toward them as fast as the
+    /// feasible set allows (the way out decided once by a race of the elbow against the
+    /// predicted planes at the joints' speeds), so it swings out of the way of a plane closing
+    /// on it before the plane arrives. Only the choice inside the exact feasible set changes: every
     /// guarantee stays. Where the predicted planes leave no angle, half and then a quarter of
     /// the horizon are tried. Default 0.3 s.
     pub swing_horizon: Real,
@@ -685,6 +690,10 @@ pub struct Resolver<'m> {
     /// The smallest elbow-circle radius a tracking trial accepts this step, metres: the
     /// [`TRACK_MIN_RADIUS`] floor, or the target's own radius when that is smaller.
     bent_floor: Real,
+    /// The way the elbow leaves planes closing on it (+1 increasing α, −1 decreasing), chosen
+    /// once while the planes keep moving ([`Resolver::swing_direction`]); `Some(None)` when
+    /// the race was a tie.
+    swing_dir: Option<Option<Real>>,
 }
 
 impl std::fmt::Debug for Resolver<'_> {
@@ -807,6 +816,7 @@ impl<'m> Resolver<'m> {
             advance: None,
             line_goal: None,
             bent_floor: 0.0,
+            swing_dir: None,
             settings,
         })
     }
@@ -843,6 +853,7 @@ impl<'m> Resolver<'m> {
     pub fn set_state(&mut self, state: Option<SessionState>) {
         self.state = state;
         self.last_target = None;
+        self.swing_dir = None;
     }
 
     /// The world's planes in the base frame, recomputed every step into a reused buffer (a
@@ -874,6 +885,9 @@ impl<'m> Resolver<'m> {
                         }),
                 );
             }
+        }
+        if self.plane_drift.is_empty() {
+            self.swing_dir = None;
         }
     }
 
@@ -920,6 +934,72 @@ impl<'m> Resolver<'m> {
             return Some(set);
         }
         None
+    }
+
+    /// Which way the elbow leaves planes closing on it: from α_c, each way in steps of
+    /// [`SWING_STEP`] at the fastest the α rate and every joint's speed allow, against the
+    /// planes extrapolated at their current velocity to the time of each step; the way whose
+    /// elbow the predicted planes overtake later (+1 increasing α, −1 decreasing). `None`
+    /// when neither is overtaken within a turn or both at once (the nearest goal decides).
+    /// Chosen once while the planes keep moving, so the elbow does not turn back halfway.
+    fn swing_direction(&mut self, ctx: &PoseContext) -> Option<Real> {
+        if let Some(d) = self.swing_dir {
+            return d;
+        }
+        let model = self.model;
+        let v = model.velocity_limits();
+        let rate = self.settings.alpha_rate;
+        let horizon = self.settings.swing_horizon;
+        let start = ctx
+            .from
+            .unwrap_or_else(|| ctx.target.solve_branch(model, ctx.alpha_c, ctx.branch).q);
+        let steps = (2.0 * PI / SWING_STEP).ceil() as usize;
+        let mut overtaken = [None; 2];
+        for (slot, dir) in overtaken.iter_mut().zip([1.0, -1.0]) {
+            let (mut q, mut t) = (start, 0.0);
+            for k in 1..=steps {
+                let a = wrap_angle(ctx.alpha_c + dir * SWING_STEP * k as Real);
+                let next = ctx.target.solve_branch(model, a, ctx.branch).q;
+                if !model.within_limits(&next) {
+                    *slot = Some(t);
+                    break;
+                }
+                t += (0..7)
+                    .map(|j| angle_diff(next[j], q[j]).abs() / v[j])
+                    .fold(SWING_STEP / rate, Real::max);
+                let f = t / horizon;
+                self.planes_ahead.clear();
+                for (p, (dn, dd)) in self.planes_base.iter().zip(&self.plane_drift) {
+                    if let Ok(pl) = Plane::new(p.normal() + dn * f, p.offset() + dd * f) {
+                        self.planes_ahead.push(pl);
+                    }
+                }
+                let clear = match plane_safe_arcs(
+                    model,
+                    &ctx.circle,
+                    ctx.tool,
+                    &self.planes_ahead,
+                    self.settings.safety_distance,
+                ) {
+                    Ok(PlaneArcs::Arcs(set)) => set.contains(a),
+                    _ => false,
+                };
+                if !clear {
+                    *slot = Some(t);
+                    break;
+                }
+                q = next;
+            }
+        }
+        let d = match overtaken {
+            [Some(up), Some(down)] if up > down => Some(1.0),
+            [Some(up), Some(down)] if down > up => Some(-1.0),
+            [None, Some(_)] => Some(1.0),
+            [Some(_), None] => Some(-1.0),
+            _ => None,
+        };
+        self.swing_dir = Some(d);
+        d
     }
 
     fn hold(
@@ -1432,7 +1512,14 @@ impl<'m> Resolver<'m> {
                     // The feasible angle nearest the goal, moved ARC_INSET inside its arc:
                     // the arc's edge itself may fail the exact check by rounding (a speed
                     // bound met with equality), and the search would then keep the elbow.
-                    let edge = goal.nearest(alpha_c).and_then(|a| feasible.nearest(a));
+                    let edge = match self.swing_direction(&ctx) {
+                        // As far that way as the feasible set goes from the elbow.
+                        Some(dir) => feasible
+                            .nearest(alpha_c)
+                            .and_then(|a| feasible.arc_containing(a))
+                            .map(|(a0, a1)| if dir > 0.0 { a1 } else { a0 }),
+                        None => goal.nearest(alpha_c).and_then(|a| feasible.nearest(a)),
+                    };
                     let inset = edge.and_then(|e| {
                         let (a0, a1) = feasible.arc_containing(e)?;
                         if feasible.is_full() {

@@ -3,11 +3,13 @@
 //! - [`geometry`]: independent forward kinematics, planes and capsule–obstacle distances.
 //! - [`scenes`]: random worlds as users write them, spelled for every door.
 //! - [`server`]: a served instance on an ephemeral port.
+//! - [`walls`]: a wall closing in on the elbow, and which ways the elbow can escape it.
 
 pub(crate) mod geometry;
 pub(crate) mod redis;
 pub(crate) mod scenes;
 pub(crate) mod server;
+pub(crate) mod walls;
 
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::robot::{ArmModel, ArmSpec, DhRow, JointMap, LinkRadii, ReferenceDirection};
