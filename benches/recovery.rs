@@ -117,6 +117,15 @@ struct Family {
     why: Vec<String>,
 }
 
+impl Family {
+    /// A session exact again `periods` after its target stopped, whose joints travelled for at
+    /// least `travel` seconds at full speed over that stretch.
+    fn caught_up(&mut self, periods: usize, travel: Real) {
+        self.catch_up_ms.push(periods as Real * DT * 1e3);
+        self.min_ms.push(travel * 1e3);
+    }
+}
+
 fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
     let settings = ResolverSettings::default();
     let mut r = Resolver::new(arm, settings.clone()).unwrap();
@@ -194,15 +203,7 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
         prev = q;
     }
     match (exact_at, q_at_stop) {
-        (Some(at), Some(qs)) => {
-            fam.catch_up_ms.push((at - s.stop) as Real * DT * 1e3);
-            // What the joints had to travel after the stop, at full speed.
-            let v = arm.velocity_limits();
-            let t = (0..7)
-                .map(|j| angle_diff(prev[j], qs[j]).abs() / v[j])
-                .fold(0.0, Real::max);
-            fam.min_ms.push(t * 1e3);
-        }
+        (Some(at), Some(qs)) => fam.caught_up(at - s.stop, travel_time(arm, &qs, &prev)),
         _ => {
             // The least time any tracker needs from where the arm was when the target stopped
             // to a safe configuration of the final target, joints at full speed.
@@ -256,14 +257,17 @@ fn soonest(
     branch: Branch,
     from: &JointVector,
 ) -> Option<Real> {
-    let v = arm.velocity_limits();
     safe_configurations(arm, world, pose, branch)
-        .map(|q| {
-            (0..7)
-                .map(|j| angle_diff(q[j], from[j]).abs() / v[j])
-                .fold(0.0, Real::max)
-        })
+        .map(|q| travel_time(arm, from, &q))
         .min_by(Real::total_cmp)
+}
+
+/// The least time (seconds) the joints need from `a` to `b`, each at its full speed.
+fn travel_time(arm: &ArmModel, a: &JointVector, b: &JointVector) -> Real {
+    let v = arm.velocity_limits();
+    (0..7)
+        .map(|j| angle_diff(b[j], a[j]).abs() / v[j])
+        .fold(0.0, Real::max)
 }
 
 /// The configurations of `pose` on `branch` at 720 elbow angles that are within the position
@@ -366,14 +370,7 @@ fn run_baseline(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
         q = next;
     }
     match (exact_at, q_at_stop) {
-        (Some(at), Some(qs)) => {
-            fam.catch_up_ms.push((at - s.stop) as Real * DT * 1e3);
-            let v = arm.velocity_limits();
-            let t = (0..7)
-                .map(|j| angle_diff(q[j], qs[j]).abs() / v[j])
-                .fold(0.0, Real::max);
-            fam.min_ms.push(t * 1e3);
-        }
+        (Some(at), Some(qs)) => fam.caught_up(at - s.stop, travel_time(arm, &qs, &q)),
         _ => fam.never += 1,
     }
 }
