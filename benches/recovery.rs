@@ -4,7 +4,7 @@
 //!
 //! - (a) a 3 cm step of the target, which then stands still;
 //! - (b) random smooth flange paths at 1×, 2.5× and 5× a comfortable speed (peak ≈ 0.2, 0.5,
-//!   1.0 m/s), free space, each followed by 0.5 s of standing still;
+//!   1.0 m/s), free space, each followed by 1 s of standing still;
 //! - (c) the same at 2.5× with 16 balls placed 3–12 cm from the links along the free-space run;
 //! - (d) a path that leaves the reachable workspace for a stretch and comes back;
 //! - (e) a wall that closes in on the elbow while the flange stands still: the only safe
@@ -16,8 +16,10 @@
 //!
 //! Per family: the fraction of exact (`ok`) steps, the largest and mean lag (position mm,
 //! orientation mrad), the time from the target stopping to exact again (largest over the
-//! family, ms, with the largest physical lower bound `max_j |Δq_j| / v_j` for the joints' own
-//! motion over that stretch), steps held, per-step time median and p99 (µs, every step
+//! family, ms), with the least time any tracker could take (the largest over the family: per
+//! session, from where the arm was when the target stopped to the nearest safe configuration
+//! of the final target, `max_j |Δq_j| / v_j` over 720 sampled elbow angles) and the number of
+//! sessions exact again later than their own least time + 50 ms, steps held, per-step time median and p99 (µs, every step
 //! including tracking ones), and violations of joint limits, joint speeds, α rate and clearance
 //! found by an independent re-check of every commanded configuration. "Never exact again"
 //! counts the sessions not exact at their end among those whose final target has a safe
@@ -100,7 +102,11 @@ struct Family {
     lag_mm: Vec<Real>,
     lag_mrad: Vec<Real>,
     catch_up_ms: Vec<Real>,
-    min_ms: Vec<Real>,
+    /// Per session exact again: the least time any tracker needs from where the arm was when
+    /// the target stopped to a safe configuration of the final target ([`soonest`]), ms.
+    need_ms: Vec<Real>,
+    /// Sessions exact again later than that least time + 50 ms.
+    late: usize,
     never: usize,
     /// Sessions never exact again whose final target has no safe configuration on the seed's
     /// branch at all (no resolver could be exact there).
@@ -113,16 +119,29 @@ struct Family {
     v_speed: usize,
     v_rate: usize,
     v_clear: usize,
-    /// Per session never exact again: what its last 500 steps answered (`--why`).
+    /// Per session never exact again: what its last 500 steps answered; per session late, how
+    /// late (`--why`).
     why: Vec<String>,
 }
 
 impl Family {
-    /// A session exact again `periods` after its target stopped, whose joints travelled for at
-    /// least `travel` seconds at full speed over that stretch.
-    fn caught_up(&mut self, periods: usize, travel: Real) {
-        self.catch_up_ms.push(periods as Real * DT * 1e3);
-        self.min_ms.push(travel * 1e3);
+    /// A session exact again `periods` after its target stopped, where any tracker needs at
+    /// least `need` seconds ([`soonest`]; `None` when the sampled search found no safe
+    /// configuration, which a session exact again disproves only to its 720 samples).
+    fn caught_up(&mut self, periods: usize, need: Option<Real>) {
+        let took = periods as Real * DT;
+        self.catch_up_ms.push(took * 1e3);
+        if let Some(need) = need {
+            self.need_ms.push(need * 1e3);
+            if took > need + 0.05 {
+                self.late += 1;
+                self.why.push(format!(
+                    "late: exact again {:.0} ms after the stop, the least possible {:.0} ms",
+                    took * 1e3,
+                    need * 1e3
+                ));
+            }
+        }
     }
 }
 
@@ -202,20 +221,10 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
         }
         prev = q;
     }
-    match (exact_at, q_at_stop) {
-        (Some(at), Some(qs)) => fam.caught_up(at - s.stop, travel_time(arm, &qs, &prev)),
-        _ => {
-            // The least time any tracker needs from where the arm was when the target stopped
-            // to a safe configuration of the final target, joints at full speed.
-            let need = q_at_stop.and_then(|qs| {
-                soonest(
-                    arm,
-                    s.worlds.last().unwrap(),
-                    s.targets.last().unwrap(),
-                    Branch::of(&s.q0),
-                    &qs,
-                )
-            });
+    let need = need_after_stop(arm, s, q_at_stop.as_ref());
+    match exact_at {
+        Some(at) => fam.caught_up(at - s.stop, need),
+        None => {
             let had = (s.targets.len() - s.stop) as Real * DT;
             let note = if !end_safe {
                 fam.never_unreachable += 1;
@@ -232,7 +241,7 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
                 String::new()
             };
             fam.why.push(format!(
-                "{note}ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
+                "never exact again: {note}ends {:.1} mm / {:.1} mrad off; last 500 steps: {tail:?}",
                 last_err.0 * 1e3,
                 last_err.1 * 1e3
             ));
@@ -246,6 +255,18 @@ fn safe_at(arm: &ArmModel, world: &World, pose: &Pose, branch: Branch) -> bool {
     safe_configurations(arm, world, pose, branch)
         .next()
         .is_some()
+}
+
+/// The least time (seconds) any tracker needs after `s`'s target stopped, from where the arm
+/// was then (`at_stop`), to a safe configuration of the final target ([`soonest`]).
+fn need_after_stop(arm: &ArmModel, s: &Scenario, at_stop: Option<&JointVector>) -> Option<Real> {
+    soonest(
+        arm,
+        s.worlds.last().unwrap(),
+        s.targets.last().unwrap(),
+        Branch::of(&s.q0),
+        at_stop?,
+    )
 }
 
 /// The least time (seconds) the joints need at full speed from `from` to a safe configuration
@@ -369,9 +390,9 @@ fn run_baseline(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
         }
         q = next;
     }
-    match (exact_at, q_at_stop) {
-        (Some(at), Some(qs)) => fam.caught_up(at - s.stop, travel_time(arm, &qs, &q)),
-        _ => fam.never += 1,
+    match exact_at {
+        Some(at) => fam.caught_up(at - s.stop, need_after_stop(arm, s, q_at_stop.as_ref())),
+        None => fam.never += 1,
     }
 }
 
@@ -499,7 +520,12 @@ fn print(name: &str, f: &mut Family) -> usize {
         if f.catch_up_ms.is_empty() {
             "–".into()
         } else {
-            format!("{:.0} ({:.0})", max(&f.catch_up_ms), max(&f.min_ms))
+            format!(
+                "{:.0} ({:.0}); {} late",
+                max(&f.catch_up_ms),
+                max(&f.need_ms),
+                f.late
+            )
         },
         {
             let of = f.never + f.catch_up_ms.len();
@@ -527,7 +553,7 @@ fn print(name: &str, f: &mut Family) -> usize {
     );
     if std::env::args().any(|a| a == "--why") {
         for w in &f.why {
-            println!("    never exact again: {w}");
+            println!("    {w}");
         }
     }
     f.v_limits + f.v_speed + f.v_rate + f.v_clear
@@ -604,7 +630,7 @@ fn main() {
     let arm = preset("iiwa14").unwrap();
     let mut rng = StdRng::seed_from_u64(2026);
     println!(
-        "| family | exact | lag max / mean (mm) | lag max / mean (mrad) | stop → exact (ms; joints' own minimum) | never exact again | held steps | step µs median / p99 | violations limits / speed / α rate / clearance |"
+        "| family | exact | lag max / mean (mm) | lag max / mean (mrad) | stop → exact (ms; least possible; sessions later than it + 50 ms) | never exact again | held steps | step µs median / p99 | violations limits / speed / α rate / clearance |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
 
@@ -641,7 +667,7 @@ fn main() {
             let mut targets =
                 wave_path(&forward_kinematics(&arm, &q0), 0.2 * factor, 2000, &mut rng);
             let last = *targets.last().unwrap();
-            targets.extend(std::iter::repeat_n(last, 500));
+            targets.extend(std::iter::repeat_n(last, 1000));
             let s = Scenario {
                 q0,
                 targets,
