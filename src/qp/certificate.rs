@@ -18,6 +18,10 @@ enum Holder {
     Free,
 }
 
+/// Two envelope values this close (relative to 1 + their size) count as a tie when the walk
+/// picks the holder ahead: at a kink the rows agree only to rounding.
+const TIE_TOL: Real = 1e-12;
+
 /// One epigraph of the elbow QP, for the closed-form candidate.
 struct Epigraph<'a> {
     rows: &'a [LinearRow],
@@ -46,16 +50,57 @@ impl Epigraph<'_> {
         best
     }
 
-    /// `(u, g)` of the value `u + g δ` on `holder`.
-    fn form(&self, holder: Holder, delta_0: Real, eps: Real) -> (Real, Real) {
-        match holder {
-            Holder::Row(i) => {
-                let r = self.rows[i];
-                (r.value - r.slope * delta_0, r.slope)
+    /// The holder just to the side `dir` (+1 right, −1 left) of `delta`, as [`Epigraph::at`]:
+    /// of the rows lowest at `delta`, the one that stays lowest that way (the smallest slope
+    /// going right, the largest going left).
+    fn side(&self, delta: Real, delta_0: Real, eps: Real, dir: Real) -> (Holder, Real, Real) {
+        let rest = self.w / (2.0 * eps);
+        let mut best = if self.cap <= rest {
+            (Holder::Cap, self.cap, 0.0)
+        } else {
+            (Holder::Free, rest, 0.0)
+        };
+        let mut level = best.1;
+        for (i, r) in self.rows.iter().enumerate() {
+            let v = r.at(delta, delta_0);
+            // Rows that meet at a kink agree there only to rounding.
+            let tie = TIE_TOL * (1.0 + level.abs());
+            if v < level - tie || (v <= level + tie && dir * r.slope < dir * best.2) {
+                level = v;
+                best = (Holder::Row(i), r.value - r.slope * delta_0, r.slope);
             }
-            Holder::Cap => (self.cap, 0.0),
-            Holder::Free => (self.w / (2.0 * eps), 0.0),
         }
+        best
+    }
+
+    /// The nearest δ beyond `delta` in direction `dir` where another row or the constant
+    /// level (cap or rest) falls below `hold` (`u + g δ`); `±∞` when none does.
+    fn next_kink(
+        &self,
+        hold: (Holder, Real, Real),
+        delta: Real,
+        delta_0: Real,
+        eps: Real,
+        dir: Real,
+    ) -> Real {
+        let (_, u, g) = hold;
+        let level = self.cap.min(self.w / (2.0 * eps));
+        let forms = self
+            .rows
+            .iter()
+            .map(|r| (r.value - r.slope * delta_0, r.slope))
+            .chain(std::iter::once((level, 0.0)));
+        let mut best = dir * Real::INFINITY;
+        for (uk, gk) in forms {
+            // Only a form falling faster that way can cross below.
+            if dir * (gk - g) < 0.0 {
+                let x = (uk - u) / (g - gk);
+                if dir * (x - delta) > 0.0 && dir * (x - best) < 0.0 {
+                    best = x;
+                }
+            }
+        }
+        best
     }
 }
 
@@ -108,51 +153,64 @@ pub(super) fn certified_elbow(
             w: s.w_clearance,
         },
     ];
-    let pieces = |d: Real| epis.each_ref().map(|e| e.at(d, p.delta_0, eps).0);
-    // Stationary point of the reduced objective on a piece: F'(δ) = 2Wδ − 2 w_p δ_p
-    // + Σ g (2ε (u + g δ) − w) = 0.
-    let stationary = |piece: [Holder; 2]| {
-        let (mut num, mut den) = (
-            2.0 * s.w_pref * p.delta_pref,
-            2.0 * (s.w_smooth + s.w_pref + eps),
-        );
-        for (e, hold) in epis.iter().zip(piece) {
-            let (u, g) = e.form(hold, p.delta_0, eps);
+    // The reduced objective's slope on a piece (each epigraph on one holder, `u + g δ`):
+    // F'(δ) = 2Wδ − 2 w_p δ_p + Σ g (2ε (u + g δ) − w).
+    let w_delta = s.w_smooth + s.w_pref + eps;
+    let slope = |piece: &[(Holder, Real, Real); 2], d: Real| {
+        let mut f = 2.0 * w_delta * d - 2.0 * s.w_pref * p.delta_pref;
+        for (e, (_, u, g)) in epis.iter().zip(piece) {
+            f += g * (2.0 * eps * (u + g * d) - e.w);
+        }
+        f
+    };
+    // Its stationary point, unclamped.
+    let stationary = |piece: &[(Holder, Real, Real); 2]| {
+        let (mut num, mut den) = (2.0 * s.w_pref * p.delta_pref, 2.0 * w_delta);
+        for (e, (_, u, g)) in epis.iter().zip(piece) {
             num += g * (e.w - 2.0 * eps * u);
             den += 2.0 * eps * g * g;
         }
-        (num / den).clamp(l, h)
+        num / den
     };
+    // Walk the lower envelopes downhill from δ_0, in the one direction the objective descends
+    // there: on the piece ahead, its stationary point if it comes before the next kink, else
+    // that kink; where the objective stops descending the optimum is reached (F is convex).
+    // Each move passes a kink of the finitely many, so the walk ends; rounding that stalls
+    // it leaves no candidate (Clarabel decides).
     let mut d = p.delta_0.clamp(l, h);
-    let mut previous = None;
-    let mut candidate = None;
-    for _ in 0..4 {
-        let piece = pieces(d);
-        let next = stationary(piece);
-        let there = pieces(next);
-        if there == piece {
-            candidate = Some(next);
+    let side = |d: Real, dir: Real| epis.each_ref().map(|e| e.side(d, p.delta_0, eps, dir));
+    let dir = match (
+        d < h && slope(&side(d, 1.0), d) < 0.0,
+        d > l && slope(&side(d, -1.0), d) > 0.0,
+    ) {
+        (true, false) => 1.0,
+        (false, true) => -1.0,
+        (false, false) => 0.0,
+        // Descending both ways contradicts convexity: rounding; Clarabel decides.
+        (true, true) => return None,
+    };
+    let mut candidate = (dir == 0.0).then_some(d);
+    let end = if dir > 0.0 { h } else { l };
+    for _ in 0..2 * (p.margins.len() + p.clearances.len()) + 8 {
+        if candidate.is_some() {
             break;
         }
-        if previous == Some(there) {
-            // F' changes sign between the two pieces: the optimum is where they meet.
-            // Only one epigraph may change holder there; both at once goes to Clarabel.
-            let k = match (piece[0] != there[0], piece[1] != there[1]) {
-                (true, false) => 0,
-                (false, true) => 1,
-                _ => return None,
-            };
-            let e = &epis[k];
-            let (u1, g1) = e.form(piece[k], p.delta_0, eps);
-            let (u2, g2) = e.form(there[k], p.delta_0, eps);
-            if g1 == g2 {
-                return None;
-            }
-            candidate = Some(((u2 - u1) / (g1 - g2)).clamp(l, h));
+        let piece = side(d, dir);
+        if d == end || dir * slope(&piece, d) >= 0.0 {
+            candidate = Some(d);
             break;
         }
-        previous = Some(piece);
-        d = next;
+        let kink = epis
+            .iter()
+            .zip(&piece)
+            .map(|(e, hold)| e.next_kink(*hold, d, p.delta_0, eps, dir))
+            .fold(end, |a, b| if dir * (b - a) < 0.0 { b } else { a });
+        let t = stationary(&piece);
+        if dir * (t - kink) <= 0.0 {
+            candidate = Some(t.clamp(l, h));
+        } else {
+            d = kink;
+        }
     }
     let delta = candidate?;
     let [(_, um, gm), (_, uc, gc)] = epis.each_ref().map(|e| e.at(delta, p.delta_0, eps));
@@ -266,7 +324,7 @@ mod tests {
         check_against_brute_force, random_feasible, random_settings, reduced_objective,
     };
     use crate::qp::{ElbowQp, solve_elbow_qp};
-    use rand::SeedableRng;
+    use rand::{RngExt, SeedableRng};
     use rand::rngs::StdRng;
 
     #[test]
@@ -317,6 +375,97 @@ mod tests {
         eprintln!("{certified} of {total} random problems certified");
         // Random problems have many rows near the optimum; most are still certified.
         assert!(2 * certified > total, "{certified} of {total} certified");
+    }
+
+    /// Certified against brute force and Clarabel, as in `certified_optima_match_clarabel`.
+    fn assert_matches_clarabel(s: &QpSettings, p: &ElbowProblem<'_>, a: &QpSolution) {
+        check_against_brute_force(s, p, a);
+        let b = solve_elbow_qp(
+            &QpSettings {
+                certify_first: false,
+                ..*s
+            },
+            p,
+        )
+        .unwrap();
+        assert!(b.status.has_solution(), "{b:?}");
+        let gap = reduced_objective(s, p, b.delta) - a.objective;
+        assert!(gap.abs() < 1e-7, "gap {gap:e}: {a:?} vs {b:?}");
+        let w = s.w_smooth + s.w_pref + s.regularisation;
+        let bound = (gap.max(0.0) / w).sqrt() + 1e-6;
+        assert!((a.delta - b.delta).abs() <= bound, "{a:?} vs {b:?}");
+    }
+
+    #[test]
+    fn steep_speed_rows_are_certified() {
+        // The joint-speed margin rows of a resolver step whose target stands still: pairs
+        // 1 ± kδ, k of hundreds per radian, that cross below the position margin row near the
+        // ends of a milliradian box. The envelope has several pieces and the optimum sits on the
+        // kink of the position row with one arm of the V (the first problem is one such step of
+        // the recovery bench, which Clarabel had to solve).
+        let s = QpSettings {
+            margin_rows: 14,
+            clearance_rows: 0,
+            ..QpSettings::default()
+        };
+        let row = |value, slope| LinearRow { value, slope };
+        let captured = [
+            row(0.4489617643822253, 0.19681674205475624),
+            row(1.0, 979.8805511050487),
+            row(1.0, -979.8805511050487),
+            row(1.0, -619.451535077893),
+            row(1.0, 619.451535077893),
+        ];
+        let base = ElbowProblem {
+            delta_lo: -0.001019946221297802,
+            delta_hi: 0.0010211012229034925,
+            rate: 0.002,
+            delta_0: 0.0,
+            trust_radius: 0.2,
+            delta_pref: 0.0,
+            margins: &captured,
+            clearances: &[],
+            d_min: 0.02,
+            margin_cap: 0.5,
+            clearance_cap: 0.2,
+        };
+        let mut qp = ElbowQp::new(s).unwrap();
+        let a = qp.solve(&base).unwrap();
+        assert!(a.certified, "{a:?}");
+        assert_matches_clarabel(&s, &base, &a);
+        // The kink: 0.44896 + 0.19682 δ = 1 − 979.88 δ.
+        let kink = (1.0 - captured[0].value) / (captured[0].slope + 979.8805511050487);
+        assert!((a.delta - kink).abs() < 1e-9, "{} vs {kink}", a.delta);
+
+        let mut rng = StdRng::seed_from_u64(0x5eed);
+        let (mut certified, total) = (0, 400);
+        for _ in 0..total {
+            let half: Real = rng.random_range(1e-4..3e-3);
+            let shift = rng.random_range(-half..half);
+            let mut rows: SmallVec<[LinearRow; 14]> = SmallVec::new();
+            for _ in 0..rng.random_range(0..4) {
+                rows.push(row(rng.random_range(0.1..0.7), rng.random_range(-0.5..0.5)));
+            }
+            for _ in 0..rng.random_range(1..4) {
+                let k: Real = rng.random_range(50.0..2000.0);
+                let off = rng.random_range(-0.2..0.2);
+                rows.push(row(1.0 + off, k));
+                rows.push(row(1.0 - off, -k));
+            }
+            let p = ElbowProblem {
+                delta_lo: shift - half,
+                delta_hi: shift + half,
+                delta_pref: rng.random_range(-0.01..0.01),
+                margins: &rows,
+                ..base
+            };
+            let a = qp.solve(&p).unwrap();
+            if a.certified {
+                certified += 1;
+                assert_matches_clarabel(&s, &p, &a);
+            }
+        }
+        assert!(certified * 20 >= total * 19, "{certified} of {total} certified");
     }
 
     #[test]
