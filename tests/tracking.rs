@@ -395,6 +395,62 @@ fn a_standing_target_is_reached_without_ever_moving_away() {
     assert!(cases >= 12, "only {cases} reachable targets");
 }
 
+/// The tracking search's bracket. After a geodesic tracking step the next one hunts its
+/// bracket around the predicted end; either way the fraction commanded `s` (the geodesic
+/// shrinks the position error by `1 − s`) and the refused fraction just beyond it
+/// (`binding_fraction`) end within `2^−n` of each other, `n` the tracking iterations, and a run
+/// of tracking steps toward a standing target needs few probes per step.
+#[test]
+fn the_hunted_bracket_is_as_tight_as_the_bisection() {
+    let mut rng = Rng::new(0x7AC_0005);
+    let settings = ResolverSettings::default();
+    let rel = (0.5 as Real).powi(settings.tracking_iterations as i32);
+    let world = World::new();
+    let model = preset("iiwa14").unwrap();
+    let (mut runs, mut hunted, mut probes) = (0, 0, 0);
+    while runs < 8 {
+        let q0 = random_q(&model, &mut rng, 0.5);
+        if [1, 3, 5].iter().any(|&j| q0[j].abs() < 0.3) {
+            continue;
+        }
+        let mut target = forward_kinematics(&model, &q0);
+        target.translation.vector += rng.direction() * 0.03;
+        let mut r = Resolver::new(&model, settings.clone()).unwrap();
+        r.seed(&q0, world.version());
+        let mut prev = q0;
+        let mut previous_geodesic = false;
+        for k in 0..400 {
+            let sol = r.step(&world, &Command::new(target, DT)).unwrap();
+            let q = sol.q.unwrap();
+            let geodesic = sol.diagnostics.tracking_path == Some(TrackingPath::Geodesic);
+            if geodesic {
+                let start = forward_kinematics(&model, &prev).translation.vector;
+                let e0 = (target.translation.vector - start).norm();
+                let s = 1.0 - sol.position_error / e0;
+                let hi = sol.diagnostics.binding_fraction.unwrap();
+                assert!(
+                    s < hi && hi - s <= rel * hi * (1.0 + 1e-6) + 1e-9,
+                    "run {runs} step {k}: commanded {s}, refused {hi}"
+                );
+                if previous_geodesic {
+                    hunted += 1;
+                    probes += sol.diagnostics.tracking_probes;
+                }
+            }
+            previous_geodesic = geodesic;
+            prev = q;
+        }
+        runs += 1;
+    }
+    let mean = probes as Real / hunted.max(1) as Real;
+    eprintln!("{hunted} hunted tracking steps, {mean:.2} probes each");
+    // The bisection alone takes about ten; the hunt mostly two or three.
+    assert!(
+        hunted >= 100 && mean <= 4.0,
+        "{hunted} steps, {mean} probes each"
+    );
+}
+
 /// Contract 3. The outcomes of a refused target, each constructed and checked against a dense
 /// scan of the elbow circle with the independent geometry (the library's IK only proposes the
 /// configurations; their safety, limits and speeds are judged by the test's own code).

@@ -324,8 +324,8 @@ mod tests {
         check_against_brute_force, random_feasible, random_settings, reduced_objective,
     };
     use crate::qp::{ElbowQp, solve_elbow_qp};
-    use rand::{RngExt, SeedableRng};
     use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
 
     #[test]
     fn certified_optima_match_clarabel() {
@@ -465,7 +465,10 @@ mod tests {
                 assert_matches_clarabel(&s, &p, &a);
             }
         }
-        assert!(certified * 20 >= total * 19, "{certified} of {total} certified");
+        assert!(
+            certified * 20 >= total * 19,
+            "{certified} of {total} certified"
+        );
     }
 
     #[test]

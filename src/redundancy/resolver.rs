@@ -430,6 +430,10 @@ pub struct Diagnostics {
     pub binding_fraction: Option<Real>,
     /// How a [`Outcome::Tracking`] step moved (`None` for every other outcome).
     pub tracking_path: Option<TrackingPath>,
+    /// Fractions of the pose geodesic a step tried when its target was not reached (each an
+    /// exact feasible-set computation and IK, see [`ResolverSettings::tracking_iterations`]);
+    /// 0 when the target was reached or the session could not track.
+    pub tracking_probes: u32,
 }
 
 impl Diagnostics {
@@ -679,6 +683,12 @@ pub struct Resolver<'m> {
     /// The distance (metres, rotations weighted by [`TRACK_LENGTH`]) the last tracking step
     /// advanced along its geodesic: the first guess of the next.
     advance: Option<Real>,
+    /// Steps resolved so far, to tell whether two tracking steps came one after the other.
+    steps: u64,
+    /// The last two geodesic tracking steps, oldest first: the step's index and the midpoint
+    /// of its final bracket as a distance along the geodesic (metres, rotations weighted by
+    /// [`TRACK_LENGTH`]), from which [`Resolver::step`] predicts where the next bracket lies.
+    brackets: [Option<(u64, Real)>; 2],
     /// The end of the joint-space tracking line: for which target and world version, and the
     /// configuration (DH angles), `None` inside when the target had no safe one.
     line_goal: Option<(Pose, u64, Option<JointVector>)>,
@@ -805,6 +815,8 @@ impl<'m> Resolver<'m> {
             last_target: None,
             ahead: None,
             advance: None,
+            steps: 0,
+            brackets: [None; 2],
             line_goal: None,
             bent_floor: 0.0,
             settings,
@@ -843,6 +855,24 @@ impl<'m> Resolver<'m> {
     pub fn set_state(&mut self, state: Option<SessionState>) {
         self.state = state;
         self.last_target = None;
+        self.brackets = [None; 2];
+    }
+
+    /// Where the feasible fraction of this step's geodesic (of length `dist`, metres with
+    /// rotations weighted by [`TRACK_LENGTH`]) is expected to end, when the previous step
+    /// tracked along its geodesic too: its final bracket's midpoint, moved on by the change
+    /// from the step before when that one tracked as well (tracking steps come in runs whose
+    /// advance changes smoothly, see [`Resolver::step`]). `None` without such a history, or
+    /// when the prediction is not a fraction well inside `(0, 1)`.
+    fn predicted_fraction(&self, dist: Real) -> Option<Real> {
+        let now = self.steps;
+        let advance = match self.brackets {
+            [Some((k0, a0)), Some((k1, a1))] if k1 + 1 == now && k0 + 2 == now => 2.0 * a1 - a0,
+            [_, Some((k1, a1))] if k1 + 1 == now => a1,
+            _ => return None,
+        };
+        let s = advance / dist;
+        (s.is_finite() && s > 0.0 && s < 0.5).then_some(s)
     }
 
     /// The world's planes in the base frame, recomputed every step into a reused buffer (a
@@ -1796,6 +1826,7 @@ impl<'m> Resolver<'m> {
             // Continuity, rate and speeds from where the robot is, not where it was told to be.
             self.seed(&q, self.state.map_or(world.version(), |s| s.world_version));
         }
+        self.steps += 1;
         self.map_planes(world, dt);
         let h = self.settings.speed_lookahead;
         self.ahead = match self.last_target.replace(base_from_flange) {
@@ -1840,7 +1871,8 @@ impl<'m> Resolver<'m> {
 
         // Tracking: a bracket of the feasible fraction of the pose geodesic from where the arm
         // is, then bisection. The first probe is a guess from the previous step's advance (a
-        // guess only: the bracket decides).
+        // guess only: the bracket decides); right after a geodesic tracking step the bracket
+        // is hunted around the predicted end instead (see below).
         let start = forward_kinematics(self.model, &state.q);
         // The floor never exceeds the bend the arm has now or the target's own: only further
         // stretching below it is refused, so an arm already stretched still moves sideways.
@@ -1884,7 +1916,18 @@ impl<'m> Resolver<'m> {
         let mut binding = failure.binding;
         let rel = (0.5 as Real).powi(self.settings.tracking_iterations as i32);
         let (mut up, mut down) = (1.1, 0.8);
+        // The hunt: with a predicted end p, the first two probes are p(1 ∓ rel/2), a bracket
+        // already as tight as the bisection's; when the end lies outside it, the steps away
+        // from p grow fourfold (never below a quarter of the failed fraction going down, never
+        // past halfway to the target going up) until a probe brackets it, then bisection. The
+        // same tolerance ends it either way, so a good prediction saves only probes.
+        let mut hunt = self.predicted_fraction(dist).map(|p| {
+            s = p * (1.0 - 0.5 * rel);
+            p * rel
+        });
+        let mut probes = 0;
         for _ in 0..self.settings.tracking_iterations + MAX_BRACKET_PROBES {
+            probes += 1;
             let pose = geodesic(&start, &base_from_flange, s);
             let mut scratch = Diagnostics::default();
             let ok = match self.evaluate(
@@ -1912,14 +1955,32 @@ impl<'m> Resolver<'m> {
                 if s * dist <= MIN_ADVANCE {
                     break;
                 }
-                let next = s * down;
-                down = 0.25;
-                next
+                match hunt.as_mut() {
+                    Some(gap) => {
+                        let next = (s - *gap).max(0.25 * s);
+                        *gap *= 4.0;
+                        next
+                    }
+                    None => {
+                        let next = s * down;
+                        down = 0.25;
+                        next
+                    }
+                }
             } else if ok && hi >= 1.0 {
                 // Up until a probe fails (the target itself failed).
-                let next = (s * up).min(0.5 * (1.0 + s));
-                up = 2.0;
-                next
+                match hunt.as_mut() {
+                    Some(gap) => {
+                        let next = (s + *gap).min(0.5 * (1.0 + s));
+                        *gap *= 4.0;
+                        next
+                    }
+                    None => {
+                        let next = (s * up).min(0.5 * (1.0 + s));
+                        up = 2.0;
+                        next
+                    }
+                }
             } else {
                 if hi - lo <= rel * hi {
                     break;
@@ -1959,6 +2020,7 @@ impl<'m> Resolver<'m> {
                 };
                 ldiag.binding_fraction = Some(hi);
                 ldiag.tracking_path = Some(TrackingPath::JointLine);
+                ldiag.tracking_probes = probes;
                 if let Some(found) = found {
                     return Ok(self.commit(
                         Outcome::Tracking,
@@ -1978,6 +2040,7 @@ impl<'m> Resolver<'m> {
             // of what blocks the joints — e.g. a wrist or shoulder singularity.
             let mut sdiag = Diagnostics {
                 binding_fraction: Some(hi),
+                tracking_probes: probes,
                 ..Diagnostics::seen(world.version())
             };
             let saved = self.ahead;
@@ -2010,6 +2073,7 @@ impl<'m> Resolver<'m> {
         let Some((s, probe)) = best else {
             let outcome = self.exact_outcome(world, command, &mut diag)?;
             diag.binding_fraction = Some(hi);
+            diag.tracking_probes = probes;
             return Ok(self.hold(
                 Failure { outcome, binding },
                 &base_from_flange,
@@ -2023,6 +2087,7 @@ impl<'m> Resolver<'m> {
         let mut tdiag = Diagnostics {
             binding_fraction: Some(hi),
             tracking_path: Some(TrackingPath::Geodesic),
+            tracking_probes: probes,
             ..Diagnostics::seen(world.version())
         };
         let found = match self.evaluate(
@@ -2038,6 +2103,9 @@ impl<'m> Resolver<'m> {
             Err(_) => probe,
         };
         self.advance = Some(s * dist);
+        if hi < 1.0 {
+            self.brackets = [self.brackets[1], Some((self.steps, 0.5 * (s + hi) * dist))];
+        }
         Ok(self.commit(
             Outcome::Tracking,
             found,
