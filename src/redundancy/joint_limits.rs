@@ -468,6 +468,11 @@ pub fn joint_bound_arcs(
         } else {
             let n = roots.len();
             keep.clear();
+            // A sub-arc disjoint from what is still allowed cannot change the intersection, so
+            // it is not classified (a tracking probe's window is a few milliradians wide: most
+            // sub-arcs are skipped). Closed intervals: touching counts as meeting.
+            let meets =
+                |a: Real, b: Real| allowed.intervals().iter().any(|&(x, y)| x <= b && y >= a);
             for i in 0..n {
                 let lo = roots[i];
                 let hi = if i + 1 < n {
@@ -475,6 +480,14 @@ pub fn joint_bound_arcs(
                 } else {
                     roots[0] + 2.0 * PI
                 };
+                let relevant = if i + 1 < n {
+                    meets(lo, hi)
+                } else {
+                    meets(lo, PI) || meets(-PI, roots[0])
+                };
+                if !relevant {
+                    continue;
+                }
                 let mid = 0.5 * (lo + hi);
                 if !singular_bands.contains_within(mid, 0.0) && inside(j, prof.at(mid)) {
                     if i + 1 < n {
@@ -931,6 +944,51 @@ mod tests {
             }
         }
         assert!(partial >= 6 && changes >= 12, "{partial} {changes}");
+    }
+
+    /// Only sub-arcs that meet the angles still allowed are classified: the result must be
+    /// exactly the arcs over the whole circle intersected with `within` afterwards, for
+    /// windows of a few milliradians (a tracking probe's), wider arcs, sets of several arcs and
+    /// arcs across ±π.
+    #[test]
+    fn a_narrow_within_gives_the_full_arcs_intersected() {
+        let settings = JointLimitSettings::default();
+        let mut rng = Rng(43);
+        let (mut cases, mut nonempty) = (0, 0);
+        for model in models() {
+            for case in 0..40 {
+                let q = random_q(&mut rng, &model);
+                let t = IkTarget::new(&model, &forward_kinematics(&model, &q)).unwrap();
+                let b = Branch::of(&q);
+                let a0 = crate::kinematics::elbow_angle(&model, &q);
+                let from = t.solve_branch(&model, a0 + rng.range(-0.01, 0.01), b).q;
+                let bounds = if case % 3 == 0 {
+                    JointBounds::position(&model)
+                } else {
+                    JointBounds::step(&model, &from, 1e-3)
+                };
+                let c = if case % 5 == 0 { PI - 1e-3 } else { a0 };
+                let w = [2e-3, 0.05, 1.0][case % 3];
+                let within = match case % 4 {
+                    0 => ArcSet::arc(c - w, c + w),
+                    1 => ArcSet::arc(c - w, c + w).union(&ArcSet::arc(c + 2.0, c + 2.5)),
+                    2 => ArcSet::arc(c + w, c - w),
+                    _ => ArcSet::arc(c, c),
+                };
+                let narrow = joint_bound_arcs(&model, &t, b, &bounds, &within, &settings).unwrap();
+                let full =
+                    joint_bound_arcs(&model, &t, b, &bounds, &ArcSet::full(), &settings).unwrap();
+                assert_eq!(
+                    narrow.allowed,
+                    full.allowed.intersection(&within),
+                    "{} case {case}",
+                    model.name()
+                );
+                cases += 1;
+                nonempty += usize::from(!narrow.allowed.is_empty());
+            }
+        }
+        assert!(nonempty * 4 >= cases, "{nonempty} of {cases} non-empty");
     }
 
     #[test]
