@@ -236,6 +236,10 @@ struct BenchArgs {
     /// With --cloud-points: replacements per second.
     #[arg(long, default_value_t = 30.0, requires = "cloud_points")]
     cloud_rate: f64,
+    /// With --cloud-points: how the points are sent, packed (`PointCloud.xyz`) or one `Vec3`
+    /// message each (`PointCloud.points`).
+    #[arg(long, default_value = "packed", value_parser = ["packed", "vec3"], requires = "cloud_points")]
+    cloud_encoding: String,
 }
 
 #[derive(clap::Args)]
@@ -384,6 +388,9 @@ fn run(args: Args) -> Result<(), String> {
 fn serve(a: ServeArgs) -> Result<(), String> {
     use elbowroom::service::config::{LimitsFile, ServeFile, TlsFile};
     use elbowroom::service::{Service, ServiceConfig, TlsIdentity};
+    // Before any thread: world updates reuse their large buffers instead of faulting in
+    // fresh pages each time.
+    elbowroom::service::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -634,6 +641,11 @@ fn bench_client(a: BenchArgs) -> Result<(), String> {
             .map(|points| elbowroom::bench_client::cloud::CloudLoad {
                 points,
                 rate: a.cloud_rate,
+                encoding: if a.cloud_encoding == "vec3" {
+                    elbowroom::bench_client::cloud::CloudEncoding::Vec3
+                } else {
+                    elbowroom::bench_client::cloud::CloudEncoding::Packed
+                },
             }),
     };
     let rt = runtime(a.workers)?;

@@ -6,8 +6,8 @@
 //!   them describe (a cube as a box, as the hull of its corners and as a closed mesh).
 //! - The same random worlds (planes with normals of any length and through three points, every
 //!   obstacle kind, rotated poses) built from a TOML and a JSON world file, by the library, and
-//!   over gRPC through `PutWorld`, `UpdateWorld` (whole, in parts, and by replacing obstacles
-//!   by name), a stream's
+//!   over gRPC through `PutWorld` (points packed and one message each), `UpdateWorld` (whole,
+//!   in parts, and by replacing obstacles by name), a stream's
 //!   `world_update` and `serve`'s `[worlds]` files are the same world: the same unit planes
 //!   (against a normalisation written here), the same obstacles, the same `SafeArcs` and the
 //!   same `Resolve` answers on random poses.
@@ -338,11 +338,16 @@ async fn geometry(ch: &Channel, name: &str) -> pb::WorldGeometry {
 /// Builds `raw` as world `name` through door `door` of the served instance: 0 `PutWorld`,
 /// 1 `UpdateWorld` of an empty world, 2 two `UpdateWorld`s (half the obstacles, then the rest
 /// with the planes), 3 a Teleoperate stream's `world_update`, 4 `PutWorld` of small balls
-/// under the obstacles' names, each then replaced by name (`replace_obstacles`).
+/// under the obstacles' names, each then replaced by name (`replace_obstacles`), 5 `PutWorld`
+/// with the points of hulls, meshes and clouds as one `Vec3` message each (every other door
+/// sends them packed).
 async fn build_through(ch: &Channel, door: usize, name: &str, raw: &RawWorld) {
     let (planes, obstacles) = (raw.pb_planes(), raw.pb_obstacles());
     if door == 0 {
         return put_world(ch, name, planes, obstacles).await;
+    }
+    if door == 5 {
+        return put_world(ch, name, planes, raw.pb_obstacles_vec3()).await;
     }
     if door == 4 {
         let placeholders = obstacles
@@ -481,7 +486,7 @@ async fn every_door_builds_the_same_world() {
         }
         // gRPC doors.
         let mut names = vec![(served.clone(), format!("file{i}"))];
-        for door in 0..5 {
+        for door in 0..6 {
             let name = format!("w{i}-door{door}");
             build_through(&ch, door, &name, raw).await;
             names.push((ch.clone(), name));

@@ -318,6 +318,7 @@ async fn over_cost_requests_are_refused_before_any_work() {
         world_from_shape: Some(identity()),
         shape: Some(pb::obstacle::Shape::ConvexHull(pb::obstacle::ConvexHull {
             points: sphere_points(n),
+            xyz: Vec::new(),
         })),
     };
     let mut worlds = WorldsClient::new(ch.clone());
@@ -414,6 +415,7 @@ async fn the_world_memory_budget_is_enforced_across_worlds_and_freed_by_delete()
             world_from_shape: Some(identity()),
             shape: Some(pb::obstacle::Shape::ConvexHull(pb::obstacle::ConvexHull {
                 points: sphere_points(2000),
+                xyz: Vec::new(),
             })),
         }],
         ..Default::default()

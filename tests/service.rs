@@ -985,57 +985,62 @@ async fn bench_client_gets_every_reply_in_order() {
 }
 
 /// The sensor scenario: the streams run on a world whose point cloud another connection
-/// replaces by name at a fixed rate; every reply arrives in order, every update is applied (the
-/// world's version and its cloud afterwards are the last update's), and the arm moves beside it.
+/// replaces by name at a fixed rate, its points sent packed or one message each; every reply
+/// arrives in order, every update is applied (the world's version and its cloud afterwards
+/// are the last update's, returned packed), and the arm moves beside it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bench_client_replaces_a_cloud_under_running_streams() {
     use elbowroom::bench_client::{cloud, run_bench};
     let srv = TestServer::start(Limits::default()).await;
-    let load = cloud::CloudLoad {
-        points: 5000,
-        rate: 20.0,
-    };
-    let report = run_bench(&BenchSettings {
-        robot: "iiwa14".into(),
-        seconds: 1.0,
-        cloud: Some(load),
-        ..bench_settings(format!("http://{}", srv.addr))
-    })
-    .await
-    .unwrap();
-    assert_eq!(
-        (report.missing, report.out_of_order),
-        (0, 0),
-        "{}",
-        report.summary()
-    );
-    assert!(report.errors.is_empty(), "{}", report.summary());
-    assert!(
-        report.outcomes.get("OUTCOME_OK").copied().unwrap_or(0) > 0,
-        "{}",
-        report.summary()
-    );
-    let (_, c) = report.cloud.as_ref().unwrap();
-    assert_eq!(c.failed, 0, "{}", report.summary());
-    assert!(c.updates >= 5, "{}", report.summary());
-    let info = WorldsClient::new(srv.channel().await)
-        .get_world(pb::GetWorldRequest {
-            world: cloud::WORLD.into(),
-            include_geometry: true,
+    for encoding in [cloud::CloudEncoding::Packed, cloud::CloudEncoding::Vec3] {
+        let load = cloud::CloudLoad {
+            points: 5000,
+            rate: 20.0,
+            encoding,
+        };
+        let report = run_bench(&BenchSettings {
+            robot: "iiwa14".into(),
+            seconds: 1.0,
+            cloud: Some(load),
+            ..bench_settings(format!("http://{}", srv.addr))
         })
         .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(info.version, c.last_version);
-    let obstacles = info.geometry.unwrap().obstacles;
-    assert_eq!(obstacles.len(), 1);
-    assert_eq!(obstacles[0].name, cloud::OBSTACLE);
-    match &obstacles[0].shape {
-        Some(pb::obstacle::Shape::PointCloud(pc)) => {
-            assert_eq!(pc.points.len(), load.points);
-            assert_eq!(pc.radius, cloud::RADIUS);
+        .unwrap();
+        assert_eq!(
+            (report.missing, report.out_of_order),
+            (0, 0),
+            "{}",
+            report.summary()
+        );
+        assert!(report.errors.is_empty(), "{}", report.summary());
+        assert!(
+            report.outcomes.get("OUTCOME_OK").copied().unwrap_or(0) > 0,
+            "{}",
+            report.summary()
+        );
+        let (_, c) = report.cloud.as_ref().unwrap();
+        assert_eq!(c.failed, 0, "{}", report.summary());
+        assert!(c.updates >= 5, "{}", report.summary());
+        let info = WorldsClient::new(srv.channel().await)
+            .get_world(pb::GetWorldRequest {
+                world: cloud::WORLD.into(),
+                include_geometry: true,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(info.version, c.last_version);
+        let obstacles = info.geometry.unwrap().obstacles;
+        assert_eq!(obstacles.len(), 1);
+        assert_eq!(obstacles[0].name, cloud::OBSTACLE);
+        match &obstacles[0].shape {
+            Some(pb::obstacle::Shape::PointCloud(pc)) => {
+                assert!(pc.points.is_empty(), "GetWorld returns clouds packed");
+                assert_eq!(pc.xyz.len(), 3 * load.points);
+                assert_eq!(pc.radius, cloud::RADIUS);
+            }
+            other => panic!("{other:?}"),
         }
-        other => panic!("{other:?}"),
     }
     srv.stop().await;
 }

@@ -214,6 +214,7 @@ fn hull_request(n: usize) -> pb::PutWorldRequest {
             }),
             shape: Some(pb::obstacle::Shape::ConvexHull(pb::obstacle::ConvexHull {
                 points,
+                xyz: Vec::new(),
             })),
         }],
         ..Default::default()

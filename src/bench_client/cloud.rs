@@ -10,6 +10,8 @@
 //! the cloud by name (`UpdateWorld.replace_obstacles`) `rate` times a second with a wave that
 //! moves across it, each message built before its call is timed. What counts is what the
 //! streams see meanwhile; each update's duration and the world version reached are reported.
+//! The points go packed (`PointCloud.xyz`) unless the load says `vec3` (one `Vec3` message a
+//! point), so that both encodings can be measured side by side.
 
 use std::time::{Duration, Instant};
 
@@ -38,6 +40,28 @@ pub struct CloudLoad {
     pub points: usize,
     /// Replacements per second.
     pub rate: f64,
+    /// How the points are written in the messages.
+    pub encoding: CloudEncoding,
+}
+
+/// How a cloud's points are written in `Obstacle.PointCloud`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CloudEncoding {
+    /// One `Vec3` message a point (`points`).
+    Vec3,
+    /// Packed coordinates (`xyz`: x0, y0, z0, x1, …).
+    #[default]
+    Packed,
+}
+
+impl CloudEncoding {
+    /// The name on the command line (`vec3`, `packed`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CloudEncoding::Vec3 => "vec3",
+            CloudEncoding::Packed => "packed",
+        }
+    }
 }
 
 /// What the updater did.
@@ -68,8 +92,9 @@ impl CloudReport {
             self.durations[i] * 1e3
         };
         format!(
-            "\ncloud {} points at {} Hz: {} updates ({:.1}/s), {} failed{}, update p50 {:.1} ms p99 {:.1} ms, world version {}",
+            "\ncloud {} points ({}) at {} Hz: {} updates ({:.1}/s), {} failed{}, update p50 {:.1} ms p99 {:.1} ms, world version {}",
             load.points,
+            load.encoding.name(),
             load.rate,
             self.updates,
             self.updates as f64 / self.seconds.max(1e-9),
@@ -86,28 +111,39 @@ impl CloudReport {
 }
 
 /// The cloud of update `k`: a grid over the square with a 1 cm wave (along x) whose phase moves
-/// with `k`.
-pub fn cloud(p0: &pb::Pose, points: usize, k: u64) -> pb::Obstacle {
+/// with `k`, its points written as `encoding` says (the same numbers either way).
+pub fn cloud(p0: &pb::Pose, load: &CloudLoad, k: u64) -> pb::Obstacle {
     let t = p0.translation.unwrap_or_default();
-    let n = (points as f64).sqrt().ceil().max(1.0) as usize;
+    let n = (load.points as f64).sqrt().ceil().max(1.0) as usize;
     let phase = k as f64 * 0.3;
-    let pts = (0..points)
-        .map(|i| {
-            let (u, v) = ((i % n) as f64 / n as f64, (i / n) as f64 / n as f64);
-            pb::Vec3 {
-                x: t.x - BEHIND + 0.01 * (10.0 * u + phase).sin(),
-                y: t.y + SIDE * (u - 0.5),
-                z: t.z - SIDE * v,
-            }
-        })
-        .collect();
+    let point = |i: usize| {
+        let (u, v) = ((i % n) as f64 / n as f64, (i / n) as f64 / n as f64);
+        [
+            t.x - BEHIND + 0.01 * (10.0 * u + phase).sin(),
+            t.y + SIDE * (u - 0.5),
+            t.z - SIDE * v,
+        ]
+    };
+    let (points, xyz) = match load.encoding {
+        CloudEncoding::Vec3 => (
+            (0..load.points)
+                .map(|i| {
+                    let [x, y, z] = point(i);
+                    pb::Vec3 { x, y, z }
+                })
+                .collect(),
+            Vec::new(),
+        ),
+        CloudEncoding::Packed => (Vec::new(), (0..load.points).flat_map(point).collect()),
+    };
     pb::Obstacle {
         name: OBSTACLE.into(),
         // The points are world coordinates already.
         world_from_shape: Some(convert::pose_out(&Pose::identity())),
         shape: Some(pb::obstacle::Shape::PointCloud(pb::obstacle::PointCloud {
-            points: pts,
+            points,
             radius: RADIUS,
+            xyz,
         })),
     }
 }
@@ -128,7 +164,7 @@ pub(super) async fn put(
             pb::PutWorldRequest {
                 world: WORLD.into(),
                 planes: vec![],
-                obstacles: vec![cloud(&p0, load.points, 0)],
+                obstacles: vec![cloud(&p0, load, 0)],
                 robots: vec![],
             },
             &s.token,
@@ -157,7 +193,7 @@ pub(super) async fn run(
         }
         let req = pb::UpdateWorldRequest {
             world: WORLD.into(),
-            replace_obstacles: vec![cloud(&p0, load.points, k)],
+            replace_obstacles: vec![cloud(&p0, &load, k)],
             ..Default::default()
         };
         let sent = Instant::now();

@@ -94,11 +94,27 @@ impl<U: Message + Default> Decoder for MessageDecoder<U> {
 
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
         let len = buf.remaining();
-        let decode = || U::decode(buf).map(Some);
-        let r = if len >= OFFLOAD_BYTES {
-            off_the_streams(decode)
+        // The message is one contiguous run of tonic's buffer: decoded from a plain slice, each
+        // field read is a slice step instead of a `BytesMut` advance with its bookkeeping
+        // (`BytesMut::advance_unchecked` was the largest single item of a 10⁵-point cloud's
+        // decode with one `Vec3` message a point).
+        let r = if buf.chunk().len() == len {
+            let bytes = buf.chunk();
+            let decode = || U::decode(bytes).map(Some);
+            let r = if len >= OFFLOAD_BYTES {
+                off_the_streams(decode)
+            } else {
+                decode()
+            };
+            buf.advance(len);
+            r
         } else {
-            decode()
+            let mut decode = || U::decode(&mut *buf).map(Some);
+            if len >= OFFLOAD_BYTES {
+                off_the_streams(decode)
+            } else {
+                decode()
+            }
         };
         r.map_err(|e| Status::internal(e.to_string()))
     }

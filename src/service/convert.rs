@@ -251,6 +251,76 @@ pub fn plane_out(p: &Plane) -> pb::Plane {
     }
 }
 
+/// The points of a hull, mesh or cloud in either of their two encodings, through one
+/// conversion: `vec3s` (one `Vec3` message a point, field `{field}.{shape}.{name}`) or `xyz`
+/// (packed x0, y0, z0, x1, …, field `{field}.{shape}.xyz`). At most one may be non-empty; both
+/// empty give no points (the scene refuses an empty cloud or mesh with its own error).
+///
+/// # Errors
+/// Both encodings given, a packed length not a multiple of 3, or a non-finite coordinate (the
+/// field names its index; the message names its point).
+pub fn shape_points(
+    field: &str,
+    shape: &str,
+    name: &str,
+    vec3s: &[pb::Vec3],
+    xyz: &[Real],
+) -> Result<Vec<Vec3>, Error> {
+    if xyz.is_empty() {
+        return vec3s
+            .iter()
+            .enumerate()
+            // The name only on the error path: a cloud or mesh has up to millions of points.
+            .map(|(i, p)| vec3_named(|| format!("{field}.{shape}.{name}[{i}]"), Some(p)))
+            .collect();
+    }
+    if !vec3s.is_empty() {
+        return Err(Error::invalid(
+            format!("{field}.{shape}.xyz"),
+            format!("give the points either as `{name}` or packed in `xyz`, not both"),
+        ));
+    }
+    if xyz.len() % 3 != 0 {
+        return Err(Error::invalid(
+            format!("{field}.{shape}.xyz"),
+            format!(
+                "holds three coordinates per point, so a multiple of 3; got {}",
+                xyz.len()
+            ),
+        ));
+    }
+    // One pass that the compiler can vectorise; the index is looked for only on failure.
+    if !xyz.iter().fold(true, |ok, x| ok & x.is_finite()) {
+        let k = xyz
+            .iter()
+            .position(|x| !x.is_finite())
+            .expect("a value failed the check above");
+        return Err(Error::invalid(
+            format!("{field}.{shape}.xyz[{k}]"),
+            format!(
+                "must be finite (point {}, {}), got {}",
+                k / 3,
+                ["x", "y", "z"][k % 3],
+                xyz[k]
+            ),
+        ));
+    }
+    Ok(xyz
+        .chunks_exact(3)
+        .map(|c| Vec3::new(c[0], c[1], c[2]))
+        .collect())
+}
+
+/// Points as the packed `xyz` field of a hull, mesh or cloud (the inverse of
+/// [`shape_points`]).
+pub fn xyz_out(points: &[Vec3]) -> Vec<Real> {
+    let mut xyz = Vec::with_capacity(points.len() * 3);
+    for p in points {
+        xyz.extend_from_slice(&[p.x, p.y, p.z]);
+    }
+    xyz
+}
+
 /// An obstacle as the user wrote it: fields present and finite. Sizes, hulls and meshes are
 /// validated by the scene on insertion ([`Scene::add`](crate::world::Scene::add)), the one
 /// constructor every door goes through.
@@ -261,13 +331,6 @@ pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
         o.world_from_shape.as_ref(),
     )?;
     let num = |f: &str, x: Real| finite(&format!("{field}.{f}"), x);
-    let points = |f: &str, ps: &[pb::Vec3]| {
-        ps.iter()
-            .enumerate()
-            // The name only on the error path: a cloud or mesh has up to millions of points.
-            .map(|(i, p)| vec3_named(|| format!("{field}.{f}[{i}]"), Some(p)))
-            .collect::<Result<Vec<_>, _>>()
-    };
     let shape = match o.shape.as_ref() {
         None => return Err(Error::invalid(format!("{field}.shape"), "is required")),
         Some(Shape::Cuboid(c)) => ObstacleShape::Cuboid {
@@ -288,7 +351,7 @@ pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
             radius: num("cylinder.radius", c.radius)?,
         },
         Some(Shape::ConvexHull(h)) => ObstacleShape::ConvexHull {
-            points: points("convex_hull.points", &h.points)?,
+            points: shape_points(field, "convex_hull", "points", &h.points, &h.xyz)?,
         },
         Some(Shape::HalfSpace(h)) => ObstacleShape::HalfSpace {
             normal: vec3(&format!("{field}.half_space.normal"), h.normal.as_ref())?,
@@ -304,7 +367,7 @@ pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
                 ));
             }
             ObstacleShape::TriMesh {
-                vertices: points("tri_mesh.vertices", &m.vertices)?,
+                vertices: shape_points(field, "tri_mesh", "vertices", &m.vertices, &m.xyz)?,
                 indices: m
                     .indices
                     .chunks_exact(3)
@@ -313,17 +376,18 @@ pub fn obstacle(field: &str, o: &pb::Obstacle) -> Result<Obstacle, Error> {
             }
         }
         Some(Shape::PointCloud(c)) => ObstacleShape::PointCloud {
-            points: points("point_cloud.points", &c.points)?,
+            points: shape_points(field, "point_cloud", "points", &c.points, &c.xyz)?,
             radius: num("point_cloud.radius", c.radius)?,
         },
     };
     Ok(Obstacle::new(o.name.clone(), shape, pose))
 }
 
-/// An obstacle as a message (the inverse of [`obstacle`]).
+/// An obstacle as a message (the inverse of [`obstacle`]). Hulls, meshes and clouds come in
+/// the packed form (`xyz`), whichever form they arrived in: what they mean is the same, and
+/// a large one is decoded and encoded without a message per point.
 pub fn obstacle_out(o: &Obstacle) -> pb::Obstacle {
     use pb::obstacle::{self as po, Shape};
-    let pts = |ps: &[Vec3]| ps.iter().map(vec3_out).collect();
     let shape = match &o.shape {
         ObstacleShape::Cuboid { half_extents } => Shape::Cuboid(po::Cuboid {
             half_extents: Some(vec3_out(half_extents)),
@@ -344,18 +408,21 @@ pub fn obstacle_out(o: &Obstacle) -> pb::Obstacle {
             radius: *radius,
         }),
         ObstacleShape::ConvexHull { points } => Shape::ConvexHull(po::ConvexHull {
-            points: pts(points),
+            points: Vec::new(),
+            xyz: xyz_out(points),
         }),
         ObstacleShape::TriMesh { vertices, indices } => Shape::TriMesh(po::TriMesh {
-            vertices: pts(vertices),
+            vertices: Vec::new(),
             indices: indices.iter().flatten().copied().collect(),
+            xyz: xyz_out(vertices),
         }),
         ObstacleShape::HalfSpace { normal } => Shape::HalfSpace(po::HalfSpace {
             normal: Some(vec3_out(normal)),
         }),
         ObstacleShape::PointCloud { points, radius } => Shape::PointCloud(po::PointCloud {
-            points: pts(points),
+            points: Vec::new(),
             radius: *radius,
+            xyz: xyz_out(points),
         }),
     };
     pb::Obstacle {
@@ -400,8 +467,8 @@ pub fn world_edit(prefix: &str, u: &pb::UpdateWorldRequest) -> Result<WorldEdit,
     })
 }
 
-/// A refused edit as the field it names; `prefix` as in [`world_edit`].
-pub fn edit_error(prefix: &str, e: EditError) -> Error {
+/// A refused edit of update `u` as the field it names; `prefix` as in [`world_edit`].
+pub fn edit_error(prefix: &str, e: EditError, u: &pb::UpdateWorldRequest) -> Error {
     match e {
         EditError::Plane { index, source } => {
             Error::invalid(format!("{prefix}planes[{index}]"), source.to_string())
@@ -410,7 +477,12 @@ pub fn edit_error(prefix: &str, e: EditError) -> Error {
             index,
             shape,
             source,
-        } => obstacle_error(&format!("{prefix}add_obstacles[{index}]"), shape, &source),
+        } => obstacle_error(
+            &format!("{prefix}add_obstacles[{index}]"),
+            shape,
+            is_packed(u.add_obstacles.get(index)),
+            &source,
+        ),
         EditError::Replacement {
             index,
             shape,
@@ -418,6 +490,7 @@ pub fn edit_error(prefix: &str, e: EditError) -> Error {
         } => obstacle_error(
             &format!("{prefix}replace_obstacles[{index}]"),
             shape,
+            is_packed(u.replace_obstacles.get(index)),
             &source,
         ),
         e @ EditError::AmbiguousName { index, .. } => Error::invalid(
@@ -427,20 +500,36 @@ pub fn edit_error(prefix: &str, e: EditError) -> Error {
     }
 }
 
+/// Whether an obstacle's points came in the packed form (`xyz`).
+fn is_packed(o: Option<&pb::Obstacle>) -> bool {
+    use pb::obstacle::Shape;
+    match o.and_then(|o| o.shape.as_ref()) {
+        Some(Shape::ConvexHull(h)) => !h.xyz.is_empty(),
+        Some(Shape::TriMesh(m)) => !m.xyz.is_empty(),
+        Some(Shape::PointCloud(c)) => !c.xyz.is_empty(),
+        _ => false,
+    }
+}
+
 /// A refused obstacle as the field that holds the offending quantity, under `field` (the
-/// obstacle's own field, e.g. `add_obstacles[2]`).
-fn obstacle_error(field: &str, shape: &str, source: &SceneError) -> Error {
+/// obstacle's own field, e.g. `add_obstacles[2]`); `packed` when its points came in `xyz`.
+fn obstacle_error(field: &str, shape: &str, packed: bool, source: &SceneError) -> Error {
+    let points = |given: &str| {
+        if packed {
+            format!("{shape}.xyz")
+        } else {
+            format!("{shape}.{given}")
+        }
+    };
     // The scene names the quantity; the message names the field that holds it.
     let within = match source {
         SceneError::NotFinite { what, .. } | SceneError::NonPositive { what, .. } => match *what {
             "world_from_shape" => "world_from_shape".to_owned(),
-            "hull point" | "cloud point" => format!("{shape}.points"),
-            "mesh vertex" => format!("{shape}.vertices"),
+            "hull point" | "cloud point" => points("points"),
+            "mesh vertex" => points("vertices"),
             w => format!("{shape}.{w}"),
         },
-        SceneError::DegenerateHull { .. } | SceneError::EmptyCloud { .. } => {
-            format!("{shape}.points")
-        }
+        SceneError::DegenerateHull { .. } | SceneError::EmptyCloud { .. } => points("points"),
         SceneError::ZeroNormal { .. } => format!("{shape}.normal"),
         SceneError::EmptyMesh { .. }
         | SceneError::MeshIndexOutOfRange { .. }
@@ -652,6 +741,7 @@ mod tests {
             shape: Some(pb::obstacle::Shape::PointCloud(pb::obstacle::PointCloud {
                 points,
                 radius: 0.005,
+                xyz: Vec::new(),
             })),
         };
         assert!(obstacle("o", &cloud(points.clone())).is_ok());
@@ -661,6 +751,177 @@ mod tests {
             e.to_string().starts_with("o.point_cloud.points[737].y:"),
             "{e}"
         );
+    }
+
+    /// A hull, a mesh and a cloud of the same numbers, one message each way.
+    fn bulk_shapes(points: &[pb::Vec3], packed: bool) -> Vec<pb::Obstacle> {
+        use pb::obstacle::{ConvexHull, PointCloud, Shape, TriMesh};
+        let (vec3s, xyz) = if packed {
+            (
+                Vec::new(),
+                points.iter().flat_map(|p| [p.x, p.y, p.z]).collect(),
+            )
+        } else {
+            (points.to_vec(), Vec::new())
+        };
+        let pose = Some(p(0.0, 0.6, 0.0, 0.8));
+        [
+            Shape::ConvexHull(ConvexHull {
+                points: vec3s.clone(),
+                xyz: xyz.clone(),
+            }),
+            Shape::TriMesh(TriMesh {
+                vertices: vec3s.clone(),
+                indices: vec![0, 1, 2, 2, 1, 3],
+                xyz: xyz.clone(),
+            }),
+            Shape::PointCloud(PointCloud {
+                points: vec3s,
+                radius: 0.005,
+                xyz,
+            }),
+        ]
+        .into_iter()
+        .map(|shape| pb::Obstacle {
+            name: "bulk".into(),
+            world_from_shape: pose,
+            shape: Some(shape),
+        })
+        .collect()
+    }
+
+    fn some_points(n: usize) -> Vec<pb::Vec3> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64;
+                pb::Vec3 {
+                    x: (0.37 * t).sin(),
+                    y: (0.11 * t).cos() * 0.5,
+                    z: 1e-3 * t - 0.2,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn packed_and_vec3_points_build_the_same_obstacles() {
+        let points = some_points(500);
+        let a = bulk_shapes(&points, false);
+        let b = bulk_shapes(&points, true);
+        for (x, y) in a.iter().zip(&b) {
+            let (x, y) = (obstacle("o", x).unwrap(), obstacle("o", y).unwrap());
+            assert_eq!(x, y);
+            // The domain value holds the numbers as sent, in order.
+            let held = match &x.shape {
+                ObstacleShape::ConvexHull { points } => points,
+                ObstacleShape::TriMesh { vertices, .. } => vertices,
+                ObstacleShape::PointCloud { points, .. } => points,
+                other => panic!("{other:?}"),
+            };
+            assert_eq!(held.len(), points.len());
+            for (h, p) in held.iter().zip(&points) {
+                assert_eq!((h.x, h.y, h.z), (p.x, p.y, p.z));
+            }
+        }
+    }
+
+    #[test]
+    fn an_obstacle_round_trips_through_its_message_in_the_packed_form() {
+        use pb::obstacle::Shape;
+        for m in bulk_shapes(&some_points(64), false) {
+            let o = obstacle("o", &m).unwrap();
+            let out = obstacle_out(&o);
+            match out.shape.as_ref().unwrap() {
+                Shape::ConvexHull(h) => assert!(h.points.is_empty() && h.xyz.len() == 192),
+                Shape::TriMesh(t) => assert!(t.vertices.is_empty() && t.xyz.len() == 192),
+                Shape::PointCloud(c) => assert!(c.points.is_empty() && c.xyz.len() == 192),
+                other => panic!("{other:?}"),
+            }
+            assert_eq!(obstacle("o", &out).unwrap(), o);
+        }
+    }
+
+    #[test]
+    fn bad_packed_points_are_refused_naming_the_field_and_the_point() {
+        use pb::obstacle::Shape;
+        let points = some_points(1000);
+        let field = |m: &pb::Obstacle| match m.shape.as_ref().unwrap() {
+            Shape::ConvexHull(_) => "convex_hull",
+            Shape::TriMesh(_) => "tri_mesh",
+            _ => "point_cloud",
+        };
+        fn xyz(m: &mut pb::Obstacle) -> &mut Vec<Real> {
+            match m.shape.as_mut().unwrap() {
+                Shape::ConvexHull(h) => &mut h.xyz,
+                Shape::TriMesh(t) => &mut t.xyz,
+                Shape::PointCloud(c) => &mut c.xyz,
+                _ => unreachable!("bulk shapes only"),
+            }
+        }
+        let both = bulk_shapes(&points, false)
+            .into_iter()
+            .zip(bulk_shapes(&points, true));
+        for (mut m, packed) in both {
+            let f = field(&m);
+            // Both encodings at once.
+            *xyz(&mut m) = xyz(&mut packed.clone()).clone();
+            let e = obstacle("o", &m).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("o.{f}.xyz: ")), "{e}");
+            assert!(e.contains("not both"), "{e}");
+            // A length that is not a multiple of 3.
+            let mut m = packed.clone();
+            xyz(&mut m).pop();
+            let e = obstacle("o", &m).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("o.{f}.xyz: ")), "{e}");
+            assert!(e.contains("2999"), "{e}");
+            // A bad value: its index in `xyz` and its point's.
+            for (k, bad) in [
+                (2212, f64::NAN),
+                (0, f64::INFINITY),
+                (2999, f64::NEG_INFINITY),
+            ] {
+                let mut m = packed.clone();
+                xyz(&mut m)[k] = bad;
+                let e = obstacle("o", &m).unwrap_err().to_string();
+                let axis = ["x", "y", "z"][k % 3];
+                assert!(
+                    e.starts_with(&format!(
+                        "o.{f}.xyz[{k}]: must be finite (point {}, {axis})",
+                        k / 3
+                    )),
+                    "{e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_scene_refusal_names_the_encoding_the_points_came_in() {
+        let flat: Vec<pb::Vec3> = (0..8)
+            .map(|i| pb::Vec3 {
+                x: f64::from(i),
+                y: f64::from(i % 3),
+                z: 0.0,
+            })
+            .collect();
+        for packed in [false, true] {
+            let hull = bulk_shapes(&flat, packed).swap_remove(0);
+            let u = pb::UpdateWorldRequest {
+                add_obstacles: vec![hull],
+                ..Default::default()
+            };
+            let e = world_edit("", &u)
+                .unwrap()
+                .apply(&mut World::new())
+                .map_err(|e| edit_error("", e, &u))
+                .unwrap_err()
+                .to_string();
+            let want = if packed { "xyz" } else { "points" };
+            assert!(
+                e.starts_with(&format!("add_obstacles[0].convex_hull.{want}: ")),
+                "{e}"
+            );
+        }
     }
 
     #[test]
@@ -698,6 +959,11 @@ mod tests {
             let _ = joints("q", &m.robots()[0], &v);
             let plane_msg = pb::Plane { normal: raw.translation, offset: v[6], ..Default::default() };
             let _ = plane("plane", &plane_msg);
+            // Packed points of any length and value: refused or accepted as finite points.
+            if let Ok(ps) = shape_points("o", "point_cloud", "points", &[], &v) {
+                proptest::prop_assert_eq!(ps.len() * 3, v.len());
+                proptest::prop_assert!(ps.iter().all(|p| p.iter().all(|x| x.is_finite())));
+            }
         }
     }
 }

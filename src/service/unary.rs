@@ -626,7 +626,7 @@ pub(crate) fn apply_update(
         limits.max_world_bytes,
         others.saturating_add(kept).saturating_add(added),
     )?;
-    edit.apply(world).map_err(|e| cv::edit_error(prefix, e))
+    edit.apply(world).map_err(|e| cv::edit_error(prefix, e, u))
 }
 
 fn world_info(name: &str, w: &World, scope: &WorldScope) -> pb::WorldInfo {

@@ -42,62 +42,82 @@ const EMPTY: WorldAabb = WorldAabb {
 /// than any bucket of a set of up to 2³² primitives needs in practice, and a 48-bit key.
 const MORTON_BITS: u32 = 16;
 
+/// Digit width of [`radix_sort`]: four passes over a 48-bit key, 4096 counters per pass.
+const RADIX_BITS: u32 = 12;
+/// Passes of [`radix_sort`].
+const RADIX_PASSES: usize = (3 * MORTON_BITS).div_ceil(RADIX_BITS) as usize;
+
 /// Sorts 48-bit Morton keys (with their payloads) by key: a least-significant-digit radix sort,
 /// four passes of 12 bits, stable, linear in the count (a comparison sort of 10⁵ keys took
-/// most of a point cloud's build).
+/// most of a point cloud's build). Every pass's digit counts come from one read of the keys,
+/// and a pass in which every key has the same digit is skipped.
 fn radix_sort(keys: &mut Vec<(u64, u32)>) {
-    const BITS: u32 = 12;
-    const RADIX: usize = 1 << BITS;
-    let mut other = vec![(0u64, 0u32); keys.len()];
-    for pass in 0..(3 * MORTON_BITS).div_ceil(BITS) {
-        let shift = pass * BITS;
-        let mut count = [0usize; RADIX];
-        for &(k, _) in keys.iter() {
-            count[((k >> shift) as usize) & (RADIX - 1)] += 1;
+    const RADIX: usize = 1 << RADIX_BITS;
+    debug_assert!(u32::try_from(keys.len()).is_ok(), "counts fit u32");
+    let mut count = vec![[0u32; RADIX]; RADIX_PASSES];
+    for &(k, _) in keys.iter() {
+        for (pass, c) in count.iter_mut().enumerate() {
+            c[((k >> (pass as u32 * RADIX_BITS)) as usize) & (RADIX - 1)] += 1;
         }
-        if count.contains(&keys.len()) {
+    }
+    let mut other = Vec::new();
+    for (pass, c) in count.iter_mut().enumerate() {
+        if c.iter().any(|&n| n as usize == keys.len()) {
             // Every key has the same digit here: this pass would not move anything.
             continue;
         }
+        let shift = pass as u32 * RADIX_BITS;
         let mut at = 0;
-        for c in count.iter_mut() {
+        for c in c.iter_mut() {
             let n = *c;
             *c = at;
             at += n;
         }
+        if other.len() != keys.len() {
+            other = vec![(0u64, 0u32); keys.len()];
+        }
         for &e in keys.iter() {
             let d = ((e.0 >> shift) as usize) & (RADIX - 1);
-            other[count[d]] = e;
-            count[d] += 1;
+            other[c[d] as usize] = e;
+            c[d] += 1;
         }
         std::mem::swap(keys, &mut other);
     }
 }
 
-/// Fills `boxes[i..]` with the subtree of `levels` levels over the leaves from `first`, in
-/// pre-order, and returns its box.
+/// Appends to `boxes` (in pre-order, so that the node at index `i` lands at `boxes[i]`) the
+/// subtree of `levels` levels over the leaves from `first`, where leaves from `buckets` on are
+/// padding and `leaf(j)` is the box of bucket `j`; returns the subtree's box.
 fn fill(
-    boxes: &mut [WorldAabb],
-    leaf_boxes: &[WorldAabb],
-    i: usize,
+    boxes: &mut Vec<WorldAabb>,
+    leaf: &impl Fn(usize) -> WorldAabb,
     levels: u32,
     first: usize,
+    buckets: usize,
 ) -> WorldAabb {
-    let b = if levels == 1 {
-        leaf_boxes[first]
-    } else {
-        let l = fill(boxes, leaf_boxes, i + 1, levels - 1, first);
-        let r = fill(
-            boxes,
-            leaf_boxes,
-            i + (1 << (levels - 1)),
-            levels - 1,
-            first + (1 << (levels - 2)),
-        );
-        WorldAabb {
-            mins: l.mins.inf(&r.mins),
-            maxs: l.maxs.sup(&r.maxs),
-        }
+    if first >= buckets {
+        // Padding only: empty boxes all the way down.
+        boxes.resize(boxes.len() + (1 << levels) - 1, EMPTY);
+        return EMPTY;
+    }
+    if levels == 1 {
+        let b = leaf(first);
+        boxes.push(b);
+        return b;
+    }
+    let i = boxes.len();
+    boxes.push(EMPTY);
+    let l = fill(boxes, leaf, levels - 1, first, buckets);
+    let r = fill(
+        boxes,
+        leaf,
+        levels - 1,
+        first + (1 << (levels - 2)),
+        buckets,
+    );
+    let b = WorldAabb {
+        mins: l.mins.inf(&r.mins),
+        maxs: l.maxs.sup(&r.maxs),
     };
     boxes[i] = b;
     b
@@ -126,62 +146,64 @@ fn spread(x: u64) -> u64 {
     x
 }
 
-impl BoxTree {
-    /// Builds the tree over `count` primitives whose world boxes `bounds(i)` gives, and returns
-    /// it with the order in which the caller must store the primitives: position `k` of the
-    /// sorted set is the caller's primitive `order[k]`. Bucket `j` holds sorted positions
-    /// `j * BUCKET .. min((j + 1) * BUCKET, count)`.
-    pub(crate) fn build(count: usize, bounds: impl Fn(usize) -> WorldAabb) -> (Self, Vec<u32>) {
-        assert!(
-            count <= u32::MAX as usize,
-            "primitive count exceeds u32 indices"
-        );
-        let centre = |b: &WorldAabb| (b.mins + b.maxs) * 0.5;
-        let mut lo = Vec3::repeat(Real::INFINITY);
-        let mut hi = Vec3::repeat(Real::NEG_INFINITY);
-        for i in 0..count {
-            let c = centre(&bounds(i));
-            lo = lo.inf(&c);
-            hi = hi.sup(&c);
-        }
-        let cells = ((1u64 << MORTON_BITS) - 1) as Real;
-        // One scale for the three axes, so that the curve's cells are cubes: scaled per axis,
-        // a flat set (a floor, a sheet) would have its thin axis stretched to the others'
-        // length, and a bucket would gather primitives of one height from far apart.
-        let extent = (hi - lo).max();
-        let scale = if extent > 0.0 { cells / extent } else { 0.0 };
-        let mut keys: Vec<(u64, u32)> = (0..count)
-            .map(|i| {
-                let q = (centre(&bounds(i)) - lo) * scale;
-                let cell = |x: Real| x.clamp(0.0, cells) as u64;
-                let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
-                (code, i as u32)
-            })
-            .collect();
-        radix_sort(&mut keys);
-        let order: Vec<u32> = keys.into_iter().map(|(_, i)| i).collect();
+/// The order of `count` primitives along the Morton curve of their centres (`centre(i)`,
+/// world frame, finite): position `k` of the sorted set is primitive `order[k]`; equal keys
+/// keep their index order.
+pub(crate) fn morton_order(count: usize, centre: impl Fn(usize) -> Vec3) -> Vec<u32> {
+    assert!(
+        count <= u32::MAX as usize,
+        "primitive count exceeds u32 indices"
+    );
+    let mut lo = Vec3::repeat(Real::INFINITY);
+    let mut hi = Vec3::repeat(Real::NEG_INFINITY);
+    for i in 0..count {
+        let c = centre(i);
+        lo = lo.inf(&c);
+        hi = hi.sup(&c);
+    }
+    let cells = ((1u64 << MORTON_BITS) - 1) as Real;
+    // One scale for the three axes, so that the curve's cells are cubes: scaled per axis,
+    // a flat set (a floor, a sheet) would have its thin axis stretched to the others'
+    // length, and a bucket would gather primitives of one height from far apart.
+    let extent = (hi - lo).max();
+    let scale = if extent > 0.0 { cells / extent } else { 0.0 };
+    let mut keys: Vec<(u64, u32)> = (0..count)
+        .map(|i| {
+            let q = (centre(i) - lo) * scale;
+            let cell = |x: Real| x.clamp(0.0, cells) as u64;
+            let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
+            (code, i as u32)
+        })
+        .collect();
+    radix_sort(&mut keys);
+    keys.into_iter().map(|(_, i)| i).collect()
+}
 
+impl BoxTree {
+    /// The tree over `count` primitives already in the curve's order ([`morton_order`]), whose
+    /// world boxes `sorted_bounds(k)` gives by sorted position. Bucket `j` holds sorted
+    /// positions `j * BUCKET .. min((j + 1) * BUCKET, count)`.
+    pub(crate) fn over_sorted(count: usize, sorted_bounds: impl Fn(usize) -> WorldAabb) -> Self {
         let buckets = count.div_ceil(BUCKET).max(1);
         let leaves = buckets.next_power_of_two();
-        let mut leaf_boxes = vec![EMPTY; leaves];
-        for (j, chunk) in order.chunks(BUCKET).enumerate() {
-            let b = &mut leaf_boxes[j];
-            for &i in chunk {
-                let p = bounds(i as usize);
-                b.mins = b.mins.inf(&p.mins);
-                b.maxs = b.maxs.sup(&p.maxs);
-            }
+        let leaf = |j: usize| {
+            let start = j * BUCKET;
+            (start..(start + BUCKET).min(count)).fold(EMPTY, |b, k| {
+                let p = sorted_bounds(k);
+                WorldAabb {
+                    mins: b.mins.inf(&p.mins),
+                    maxs: b.maxs.sup(&p.maxs),
+                }
+            })
+        };
+        let mut boxes = Vec::with_capacity(2 * leaves - 1);
+        fill(&mut boxes, &leaf, leaves.trailing_zeros() + 1, 0, buckets);
+        debug_assert_eq!(boxes.len(), 2 * leaves - 1);
+        BoxTree {
+            boxes,
+            leaves,
+            count,
         }
-        let mut boxes = vec![EMPTY; 2 * leaves - 1];
-        fill(&mut boxes, &leaf_boxes, 0, leaves.trailing_zeros() + 1, 0);
-        (
-            BoxTree {
-                boxes,
-                leaves,
-                count,
-            },
-            order,
-        )
     }
 
     /// The box of leaf `j`, found by descending the pre-order layout.
@@ -515,6 +537,135 @@ mod tests {
         WorldAabb { mins: p, maxs: p }
     }
 
+    /// The order and tree over primitives with boxes `bounds(i)`, the way the library builds
+    /// them.
+    fn build(count: usize, bounds: impl Fn(usize) -> WorldAabb) -> (BoxTree, Vec<u32>) {
+        let order = morton_order(count, |i| {
+            let b = bounds(i);
+            (b.mins + b.maxs) * 0.5
+        });
+        let tree = BoxTree::over_sorted(count, |k| bounds(order[k] as usize));
+        (tree, order)
+    }
+
+    /// The same build written the plain way (the first version of this module): Morton keys
+    /// sorted by the standard library's stable sort, every leaf's box into an array of its own,
+    /// then the pre-order boxes filled recursively over that array.
+    fn reference_build(
+        count: usize,
+        bounds: impl Fn(usize) -> WorldAabb,
+    ) -> (Vec<WorldAabb>, Vec<u32>) {
+        let centre = |b: &WorldAabb| (b.mins + b.maxs) * 0.5;
+        let (mut lo, mut hi) = (
+            Vec3::repeat(Real::INFINITY),
+            Vec3::repeat(Real::NEG_INFINITY),
+        );
+        for i in 0..count {
+            lo = lo.inf(&centre(&bounds(i)));
+            hi = hi.sup(&centre(&bounds(i)));
+        }
+        let cells = ((1u64 << MORTON_BITS) - 1) as Real;
+        let extent = (hi - lo).max();
+        let scale = if extent > 0.0 { cells / extent } else { 0.0 };
+        let mut keys: Vec<(u64, u32)> = (0..count)
+            .map(|i| {
+                let q = (centre(&bounds(i)) - lo) * scale;
+                let cell = |x: Real| x.clamp(0.0, cells) as u64;
+                let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
+                (code, i as u32)
+            })
+            .collect();
+        keys.sort_by_key(|&(k, _)| k);
+        let order: Vec<u32> = keys.into_iter().map(|(_, i)| i).collect();
+        let leaves = count.div_ceil(BUCKET).max(1).next_power_of_two();
+        let mut leaf_boxes = vec![EMPTY; leaves];
+        for (j, chunk) in order.chunks(BUCKET).enumerate() {
+            for &i in chunk {
+                let p = bounds(i as usize);
+                leaf_boxes[j].mins = leaf_boxes[j].mins.inf(&p.mins);
+                leaf_boxes[j].maxs = leaf_boxes[j].maxs.sup(&p.maxs);
+            }
+        }
+        fn go(
+            boxes: &mut [WorldAabb],
+            leaves: &[WorldAabb],
+            i: usize,
+            levels: u32,
+            first: usize,
+        ) -> WorldAabb {
+            let b = if levels == 1 {
+                leaves[first]
+            } else {
+                let l = go(boxes, leaves, i + 1, levels - 1, first);
+                let r = go(
+                    boxes,
+                    leaves,
+                    i + (1 << (levels - 1)),
+                    levels - 1,
+                    first + (1 << (levels - 2)),
+                );
+                WorldAabb {
+                    mins: l.mins.inf(&r.mins),
+                    maxs: l.maxs.sup(&r.maxs),
+                }
+            };
+            boxes[i] = b;
+            b
+        }
+        let mut boxes = vec![EMPTY; 2 * leaves - 1];
+        go(&mut boxes, &leaf_boxes, 0, leaves.trailing_zeros() + 1, 0);
+        (boxes, order)
+    }
+
+    #[test]
+    fn the_build_gives_the_plain_builds_order_and_boxes_exactly() {
+        let mut s = 77u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for n in [
+            0usize, 1, 2, 3, 4, 5, 7, 8, 9, 31, 33, 100, 1000, 4097, 20000,
+        ] {
+            for kind in 0..4 {
+                // Spread points, a flat sheet, many exact duplicates (ties), and small boxes.
+                let prims: Vec<WorldAabb> = (0..n)
+                    .map(|i| {
+                        let p = match kind {
+                            0 => Vec3::new(next(), next(), next()),
+                            1 => Vec3::new(next() * 2.0, next() * 2.0, 1e-3 * next()),
+                            2 => Vec3::new((i % 5) as Real, 0.5, -((i % 3) as Real)),
+                            _ => Vec3::new(next(), next(), next()) * 10.0,
+                        };
+                        let h = if kind == 3 {
+                            Vec3::new(next(), next(), next()).abs() * 0.1
+                        } else {
+                            Vec3::zeros()
+                        };
+                        WorldAabb {
+                            mins: p - h,
+                            maxs: p + h,
+                        }
+                    })
+                    .collect();
+                let (tree, order) = build(n, |i| prims[i]);
+                let (boxes, want) = reference_build(n, |i| prims[i]);
+                assert_eq!(order, want, "n {n} kind {kind}");
+                assert_eq!(tree.boxes.len(), boxes.len());
+                for (a, b) in tree.boxes.iter().zip(&boxes) {
+                    // Bit for bit, the empty padding boxes included.
+                    assert!(
+                        (0..3).all(|j| a.mins[j].to_bits() == b.mins[j].to_bits()
+                            && a.maxs[j].to_bits() == b.maxs[j].to_bits()),
+                        "n {n} kind {kind}: {a:?} vs {b:?}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn nearest_equals_brute_force_and_visits_every_primitive_once_when_unpruned() {
         let mut s = 0x1234_5678_u64;
@@ -526,7 +677,7 @@ mod tests {
         };
         for n in [1usize, 2, 3, 4, 5, 17, 64, 1000] {
             let pts: Vec<Vec3> = (0..n).map(|_| Vec3::new(next(), next(), next())).collect();
-            let (tree, order) = BoxTree::build(n, |i| point_box(pts[i]));
+            let (tree, order) = build(n, |i| point_box(pts[i]));
             let mut sorted_seen = vec![0u32; n];
             for &i in &order {
                 sorted_seen[i as usize] += 1;

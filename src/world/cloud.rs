@@ -8,7 +8,7 @@
 //! with `p*_i` the point of `σ` nearest `c_i`.
 
 use crate::math::{Real, Vec3};
-use crate::world::bvh::{BoxTree, segment_box_lower_bound};
+use crate::world::bvh::{BoxTree, morton_order, segment_box_lower_bound};
 use crate::world::scene::WorldAabb;
 
 /// A point cloud ready for clearance queries: world-frame points in the tree's order.
@@ -34,11 +34,13 @@ impl CloudTree {
     /// The cloud of world-frame `points` (at least one, finite) with ball radius `radius`
     /// (metres, > 0).
     pub(crate) fn new(points: &[Vec3], radius: Real) -> Self {
-        let (tree, order) = BoxTree::build(points.len(), |i| WorldAabb {
-            mins: points[i],
-            maxs: points[i],
+        let order = morton_order(points.len(), |i| points[i]);
+        let points: Vec<Vec3> = order.iter().map(|&i| points[i as usize]).collect();
+        // The points in the curve's order, so that the leaf boxes are read in sequence.
+        let tree = BoxTree::over_sorted(points.len(), |k| WorldAabb {
+            mins: points[k],
+            maxs: points[k],
         });
-        let points = order.iter().map(|&i| points[i as usize]).collect();
         CloudTree {
             points,
             tree,

@@ -24,7 +24,7 @@
 //! already found.
 
 use crate::math::{Real, Vec3};
-use crate::world::bvh::{BoxTree, OrientedBox, segment_box_lower_bound};
+use crate::world::bvh::{BoxTree, OrientedBox, morton_order, segment_box_lower_bound};
 use crate::world::scene::WorldAabb;
 
 /// Core-to-triangle distance (metres) at or below which a core segment is taken as touching
@@ -249,14 +249,16 @@ impl MeshTree {
     /// in range, at least one triangle).
     pub(crate) fn new(vertices: &[Vec3], indices: &[[u32; 3]]) -> Self {
         let tri = |i: usize| indices[i].map(|k| vertices[k as usize]);
-        let (tree, order) = BoxTree::build(indices.len(), |i| {
-            let [a, b, c] = tri(i);
-            WorldAabb {
-                mins: a.inf(&b).inf(&c),
-                maxs: a.sup(&b).sup(&c),
-            }
+        let tri_box = |[a, b, c]: [Vec3; 3]| WorldAabb {
+            mins: a.inf(&b).inf(&c),
+            maxs: a.sup(&b).sup(&c),
+        };
+        let order = morton_order(indices.len(), |i| {
+            let b = tri_box(tri(i));
+            (b.mins + b.maxs) * 0.5
         });
         let triangles: Vec<[Vec3; 3]> = order.iter().map(|&i| tri(i as usize)).collect();
+        let tree = BoxTree::over_sorted(triangles.len(), |k| tri_box(triangles[k]));
         // Bottom up, per node: the sum of its triangles' area normals, its world box, its
         // sorted range, and the box it prunes with. That box lies along the normal sum, around
         // the node's vertices for small nodes and around its children's corners above (linear

@@ -682,10 +682,18 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
             if points.is_empty() {
                 return Err(SceneError::EmptyCloud { name: name() });
             }
-            if !points.iter().all(finite3) {
+            // Checked and moved to the world frame in one pass over the points.
+            let mut finite = true;
+            let world: Vec<Vec3> = points
+                .iter()
+                .map(|v| {
+                    finite &= v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
+                    to_world(pose, v)
+                })
+                .collect();
+            if !finite {
                 return Err(not_finite("cloud point"));
             }
-            let world: Vec<Vec3> = points.iter().map(|v| to_world(pose, v)).collect();
             let cloud = CloudTree::new(&world, *radius);
             let aabb = cloud.aabb();
             (Prepared::Cloud(cloud), aabb)

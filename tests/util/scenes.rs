@@ -362,9 +362,14 @@ impl RawWorld {
             .collect()
     }
 
-    /// The obstacles as messages.
+    /// The obstacles as messages, points packed (the form GetWorld returns).
     pub(crate) fn pb_obstacles(&self) -> Vec<pb::Obstacle> {
         self.obstacles.iter().map(pb_obstacle).collect()
+    }
+
+    /// The obstacles as messages, points as one `Vec3` message each.
+    pub(crate) fn pb_obstacles_vec3(&self) -> Vec<pb::Obstacle> {
+        self.obstacles.iter().map(pb_obstacle_vec3).collect()
     }
 }
 
@@ -391,9 +396,29 @@ pub(crate) fn pb_pose(p: &Pose) -> pb::Pose {
     }
 }
 
-/// An obstacle as a message, written here from the proto's documentation (not with the
-/// service's own conversion).
+/// An obstacle as a message with its points packed (`xyz`: x0, y0, z0, x1, …), written here
+/// from the proto's documentation (not with the service's own conversion).
 pub(crate) fn pb_obstacle(o: &Obstacle) -> pb::Obstacle {
+    use pb::obstacle::Shape;
+    let pack = |ps: &mut Vec<pb::Vec3>| -> Vec<Real> {
+        std::mem::take(ps)
+            .iter()
+            .flat_map(|p| [p.x, p.y, p.z])
+            .collect()
+    };
+    let mut m = pb_obstacle_vec3(o);
+    match m.shape.as_mut() {
+        Some(Shape::ConvexHull(h)) => h.xyz = pack(&mut h.points),
+        Some(Shape::TriMesh(t)) => t.xyz = pack(&mut t.vertices),
+        Some(Shape::PointCloud(c)) => c.xyz = pack(&mut c.points),
+        _ => {}
+    }
+    m
+}
+
+/// An obstacle as a message with one `Vec3` message a point, written here from the proto's
+/// documentation (not with the service's own conversion).
+pub(crate) fn pb_obstacle_vec3(o: &Obstacle) -> pb::Obstacle {
     use pb::obstacle::{self as po, Shape};
     let shape = match &o.shape {
         ObstacleShape::Ball { radius } => Shape::Ball(po::Ball { radius: *radius }),
@@ -416,10 +441,12 @@ pub(crate) fn pb_obstacle(o: &Obstacle) -> pb::Obstacle {
         }),
         ObstacleShape::ConvexHull { points } => Shape::ConvexHull(po::ConvexHull {
             points: points.iter().map(pb_vec).collect(),
+            xyz: Vec::new(),
         }),
         ObstacleShape::TriMesh { vertices, indices } => Shape::TriMesh(po::TriMesh {
             vertices: vertices.iter().map(pb_vec).collect(),
             indices: indices.iter().flat_map(|t| *t).collect(),
+            xyz: Vec::new(),
         }),
         ObstacleShape::HalfSpace { normal } => Shape::HalfSpace(po::HalfSpace {
             normal: Some(pb_vec(normal)),
@@ -427,6 +454,7 @@ pub(crate) fn pb_obstacle(o: &Obstacle) -> pb::Obstacle {
         ObstacleShape::PointCloud { points, radius } => Shape::PointCloud(po::PointCloud {
             points: points.iter().map(pb_vec).collect(),
             radius: *radius,
+            xyz: Vec::new(),
         }),
     };
     pb::Obstacle {
