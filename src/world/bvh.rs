@@ -2,7 +2,7 @@
 //! the points of a cloud), and the best-first nearest search the clearance queries run on it.
 //!
 //! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
-//! (16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`]
+//! (up to 16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`]
 //! consecutive primitives, and the buckets are the leaves (a power of two of them, padded with
 //! empty boxes) of a complete binary tree stored implicitly in pre-order: a node of a subtree of
 //! `h` levels at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is
@@ -38,26 +38,36 @@ const EMPTY: WorldAabb = WorldAabb {
     maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
 };
 
-/// Bits per axis of a Morton key: 65 536 cells along each side of the set's bounds, finer
+/// Most bits per axis of a Morton key: 65 536 cells along each side of the set's bounds, finer
 /// than any bucket of a set of up to 2³² primitives needs in practice, and a 48-bit key.
 const MORTON_BITS: u32 = 16;
 
-/// Digit width of [`radix_sort`]: four passes over a 48-bit key, 4096 counters per pass.
-const RADIX_BITS: u32 = 12;
-/// Passes of [`radix_sort`].
-const RADIX_PASSES: usize = (3 * MORTON_BITS).div_ceil(RADIX_BITS) as usize;
+/// Bits per axis of the Morton keys of `count` primitives, and the bits their indices take: a
+/// key and its primitive's index share one `u64` (key above index), so that the sort moves 8
+/// bytes a primitive, not 16. Up to 2¹⁶ primitives the key has all [`MORTON_BITS`] per axis;
+/// beyond, one bit less per three index bits (15 up to 2¹⁹, 14 up to 2²², …): cells of
+/// 1/32 768 of the set's extent at 10⁵ primitives, still far finer than their spacing.
+fn key_bits(count: usize) -> (u32, u32) {
+    let index_bits = usize::BITS - count.saturating_sub(1).leading_zeros();
+    (MORTON_BITS.min((u64::BITS - index_bits) / 3), index_bits)
+}
 
-/// Sorts 48-bit Morton keys (with their payloads) by key: a least-significant-digit radix sort,
-/// four passes of 12 bits, stable, linear in the count (a comparison sort of 10⁵ keys took
+/// Digit width of [`radix_sort`]: at most four passes over a 48-bit key, 4096 counters each.
+const RADIX_BITS: u32 = 12;
+
+/// Sorts `keys` by their bits `low .. low + bits` (at most 48), stably: a least-significant-
+/// digit radix sort, passes of 12 bits, linear in the count (a comparison sort of 10⁵ keys took
 /// most of a point cloud's build). Every pass's digit counts come from one read of the keys,
 /// and a pass in which every key has the same digit is skipped.
-fn radix_sort(keys: &mut Vec<(u64, u32)>) {
+fn radix_sort(keys: &mut Vec<u64>, low: u32, bits: u32) {
     const RADIX: usize = 1 << RADIX_BITS;
     debug_assert!(u32::try_from(keys.len()).is_ok(), "counts fit u32");
-    let mut count = vec![[0u32; RADIX]; RADIX_PASSES];
-    for &(k, _) in keys.iter() {
+    debug_assert!(bits <= 48 && low + bits <= u64::BITS);
+    let shift = |pass: usize| low + pass as u32 * RADIX_BITS;
+    let mut count = vec![[0u32; RADIX]; bits.div_ceil(RADIX_BITS) as usize];
+    for &k in keys.iter() {
         for (pass, c) in count.iter_mut().enumerate() {
-            c[((k >> (pass as u32 * RADIX_BITS)) as usize) & (RADIX - 1)] += 1;
+            c[((k >> shift(pass)) as usize) & (RADIX - 1)] += 1;
         }
     }
     let mut other = Vec::new();
@@ -66,7 +76,6 @@ fn radix_sort(keys: &mut Vec<(u64, u32)>) {
             // Every key has the same digit here: this pass would not move anything.
             continue;
         }
-        let shift = pass as u32 * RADIX_BITS;
         let mut at = 0;
         for c in c.iter_mut() {
             let n = *c;
@@ -74,10 +83,12 @@ fn radix_sort(keys: &mut Vec<(u64, u32)>) {
             at += n;
         }
         if other.len() != keys.len() {
-            other = vec![(0u64, 0u32); keys.len()];
+            other = vec![0u64; keys.len()];
         }
+        // The last pass may reach above `low + bits`: those bits are zero in a Morton key.
+        let shift = shift(pass);
         for &e in keys.iter() {
-            let d = ((e.0 >> shift) as usize) & (RADIX - 1);
+            let d = ((e >> shift) as usize) & (RADIX - 1);
             other[c[d] as usize] = e;
             c[d] += 1;
         }
@@ -161,22 +172,25 @@ pub(crate) fn morton_order(count: usize, centre: impl Fn(usize) -> Vec3) -> Vec<
         lo = lo.inf(&c);
         hi = hi.sup(&c);
     }
-    let cells = ((1u64 << MORTON_BITS) - 1) as Real;
+    let (axis_bits, index_bits) = key_bits(count);
+    let cells = ((1u64 << axis_bits) - 1) as Real;
     // One scale for the three axes, so that the curve's cells are cubes: scaled per axis,
     // a flat set (a floor, a sheet) would have its thin axis stretched to the others'
     // length, and a bucket would gather primitives of one height from far apart.
     let extent = (hi - lo).max();
     let scale = if extent > 0.0 { cells / extent } else { 0.0 };
-    let mut keys: Vec<(u64, u32)> = (0..count)
+    let mut keys: Vec<u64> = (0..count)
         .map(|i| {
             let q = (centre(i) - lo) * scale;
             let cell = |x: Real| x.clamp(0.0, cells) as u64;
             let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
-            (code, i as u32)
+            (code << index_bits) | i as u64
         })
         .collect();
-    radix_sort(&mut keys);
-    keys.into_iter().map(|(_, i)| i).collect()
+    // The indices below the keys are in order already, and the sort is stable.
+    radix_sort(&mut keys, index_bits, 3 * axis_bits);
+    let index = (1u64 << index_bits) - 1;
+    keys.into_iter().map(|k| (k & index) as u32).collect()
 }
 
 impl BoxTree {
@@ -564,7 +578,7 @@ mod tests {
             lo = lo.inf(&centre(&bounds(i)));
             hi = hi.sup(&centre(&bounds(i)));
         }
-        let cells = ((1u64 << MORTON_BITS) - 1) as Real;
+        let cells = ((1u64 << key_bits(count).0) - 1) as Real;
         let extent = (hi - lo).max();
         let scale = if extent > 0.0 { cells / extent } else { 0.0 };
         let mut keys: Vec<(u64, u32)> = (0..count)
@@ -627,7 +641,7 @@ mod tests {
             (s >> 11) as Real / (1u64 << 53) as Real - 0.5
         };
         for n in [
-            0usize, 1, 2, 3, 4, 5, 7, 8, 9, 31, 33, 100, 1000, 4097, 20000,
+            0usize, 1, 2, 3, 4, 5, 7, 8, 9, 31, 33, 100, 1000, 4097, 20000, 70000,
         ] {
             for kind in 0..4 {
                 // Spread points, a flat sheet, many exact duplicates (ties), and small boxes.
@@ -743,29 +757,33 @@ mod tests {
     #[test]
     fn radix_sort_sorts_like_the_standard_sort() {
         let mut s = 5u64;
-        for n in [0usize, 1, 2, 100, 5000] {
-            let mut keys: Vec<(u64, u32)> = (0..n)
-                .map(|i| {
-                    s = s
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    // Few distinct high digits, to exercise skipped passes and ties.
-                    (
-                        (s >> 1)
-                            & if i % 2 == 0 {
-                                0x7fff
-                            } else {
-                                (1 << (3 * MORTON_BITS)) - 1
-                            },
-                        i as u32,
-                    )
-                })
-                .collect();
-            let mut want = keys.clone();
-            want.sort();
-            radix_sort(&mut keys);
-            assert_eq!(keys, want);
+        for (low, bits) in [(0, 48), (17, 45), (20, 42), (3, 12), (5, 13)] {
+            for n in [0usize, 1, 2, 100, 5000] {
+                // Keys above their index, as the build writes them.
+                let mut keys: Vec<u64> = (0..n)
+                    .map(|i| {
+                        s = s
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        // Few distinct high digits, to exercise skipped passes and ties.
+                        let mask = ((1 << bits) - 1) & if i % 2 == 0 { 0x7fff } else { !0 };
+                        (((s >> 1) & mask) << low) | (i as u64 & ((1 << low) - 1))
+                    })
+                    .collect();
+                let mut want = keys.clone();
+                // Stable by key: the index bits below need no sorting of their own.
+                want.sort_by_key(|k| k >> low);
+                radix_sort(&mut keys, low, bits);
+                assert_eq!(keys, want, "low {low} bits {bits} n {n}");
+            }
         }
+        assert_eq!(key_bits(0), (16, 0));
+        assert_eq!(key_bits(1), (16, 0));
+        assert_eq!(key_bits(1 << 16), (16, 16));
+        assert_eq!(key_bits((1 << 16) + 1), (15, 17));
+        assert_eq!(key_bits(100_000), (15, 17));
+        assert_eq!(key_bits(1_000_000), (14, 20));
+        assert_eq!(key_bits(u32::MAX as usize + 1), (10, 32));
     }
 
     #[test]
