@@ -182,7 +182,9 @@ pub(crate) fn morton_order(count: usize, centre: impl Fn(usize) -> Vec3) -> Vec<
     let mut keys: Vec<u64> = (0..count)
         .map(|i| {
             let q = (centre(i) - lo) * scale;
-            let cell = |x: Real| x.clamp(0.0, cells) as u64;
+            // Through i32 (cells < 2¹⁷, so the same integer): one conversion instruction, where
+            // a conversion to u64 is a branchy sequence on x86-64 before AVX-512.
+            let cell = |x: Real| x.clamp(0.0, cells) as i32 as u64;
             let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
             (code << index_bits) | i as u64
         })
