@@ -2,7 +2,8 @@
 //! world holding one wavy sheet of 10³, 10⁴, 10⁵ or 10⁶ triangles (or a 10⁵-point cloud on the
 //! same sheet) 5–20 cm from the nearest link over the whole path; inserting a 10⁶-triangle mesh
 //! into a world; and replacing a 10⁵-point cloud by name in a world that also holds the
-//! 10⁶-triangle mesh (the copy of the world a service update makes, plus the edit).
+//! 10⁶-triangle mesh (the copy of the world a service update makes, plus the edit), also from
+//! the bytes of its UpdateWorld message with the points packed or one message each.
 //!
 //! The sheet is a height field over a 2 m square centred under the base, with smooth relief
 //! (3 cm, wavelength about 0.4 m), lifted so that the path's smallest link clearance is ~6.5 cm;
@@ -10,11 +11,14 @@
 
 use std::hint::black_box;
 
+use prost::Message as _;
+
 use criterion::{BatchSize, Criterion, criterion_group};
 use elbowroom::kinematics::{arm_points, base_from_tool, forward_kinematics};
 use elbowroom::math::{JointVector, Pose, Real, Vec3};
 use elbowroom::redundancy::{Command, Outcome, Resolver, ResolverSettings};
 use elbowroom::robot::{ArmModel, preset};
+use elbowroom::service::{convert, pb};
 use elbowroom::world::{LinkCapsules, Obstacle, ObstacleShape, World, WorldEdit, clearance_into};
 
 /// The relief of the sheet at (x, y), metres.
@@ -240,6 +244,48 @@ fn meshes(c: &mut Criterion) {
             BatchSize::LargeInput,
         )
     });
+    // The same replacement from the bytes of its UpdateWorld message, its points packed or
+    // one Vec3 message each: what the server does with it short of the transport (decode,
+    // convert and check, copy the world and edit it).
+    for (label, packed) in [("packed", true), ("vec3", false)] {
+        g.bench_function(format!("update_message_cloud_1e5_{label}"), |b| {
+            b.iter_batched(
+                || {
+                    seed += 1;
+                    let o = Obstacle::new("scan", cloud(100_000, z0, seed), Pose::identity());
+                    let mut m = convert::obstacle_out(&o);
+                    if let Some(pb::obstacle::Shape::PointCloud(c)) = m.shape.as_mut()
+                        && !packed
+                    {
+                        c.points = c
+                            .xyz
+                            .chunks_exact(3)
+                            .map(|p| pb::Vec3 {
+                                x: p[0],
+                                y: p[1],
+                                z: p[2],
+                            })
+                            .collect();
+                        c.xyz.clear();
+                    }
+                    pb::UpdateWorldRequest {
+                        world: "w".into(),
+                        replace_obstacles: vec![m],
+                        ..Default::default()
+                    }
+                    .encode_to_vec()
+                },
+                |bytes| {
+                    let u = pb::UpdateWorldRequest::decode(&bytes[..]).expect("it was encoded");
+                    let edit = convert::world_edit("", &u).expect("the message is valid");
+                    let mut next = World::clone(&world);
+                    edit.apply(&mut next).expect("the cloud is valid");
+                    world = black_box(next);
+                },
+                BatchSize::LargeInput,
+            )
+        });
+    }
     g.finish();
 }
 
