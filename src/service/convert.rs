@@ -280,7 +280,7 @@ pub fn shape_points(
             format!("give the points either as `{name}` or packed in `xyz`, not both"),
         ));
     }
-    if xyz.len() % 3 != 0 {
+    if !xyz.len().is_multiple_of(3) {
         return Err(Error::invalid(
             format!("{field}.{shape}.xyz"),
             format!(

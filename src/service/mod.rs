@@ -491,14 +491,15 @@ pub const KEPT_FREE_BYTES: usize = 64 << 20;
 
 /// Makes the process allocator keep the memory of large freed buffers for the next ones (glibc;
 /// nothing elsewhere), for a server whose world updates allocate the same large buffers again
-/// and again: a 10⁵-point cloud's replacement allocates about 20 MB of buffers (the request, its
-/// points, the tree) and frees them, or the world they replace, a moment later. By default
-/// glibc maps each buffer above an adaptive threshold afresh and hands freed heap tops back
-/// to the system, so every page of every update was faulted in again: about 5 ms of kernel
-/// time an update, a third of its cost. Buffers up to [`KEPT_ALLOCATION_BYTES`] now come from
-/// the heaps, and a heap keeps up to [`KEPT_FREE_BYTES`] free at its top; the process stays
-/// near its peak (DeleteWorld still trims explicitly). Process-wide: call once at start-up,
-/// before the runtime's threads exist (`elbowroom serve` does).
+/// and again: a 10⁵-point cloud's replacement allocates buffers of megabytes (the request, its
+/// points in two frames, the sort, the tree) and frees them, or the world they replace, a
+/// moment later. By default glibc maps each buffer above an adaptive threshold afresh and hands
+/// freed heap tops back to the system, so every page of every update was faulted in again:
+/// 4.5–6.6 ms of kernel time an update, a third of its cost (README, "Performance"). Buffers
+/// up to [`KEPT_ALLOCATION_BYTES`] now come from the heaps, and a heap keeps up to
+/// [`KEPT_FREE_BYTES`] free at its top; the process stays near its peak (DeleteWorld still
+/// trims explicitly). Process-wide: call once at start-up, before the runtime's threads exist
+/// (`elbowroom serve` does).
 pub fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets the allocator's parameters; called before other threads start.
