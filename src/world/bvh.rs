@@ -2,7 +2,7 @@
 //! the points of a cloud), and the best-first nearest search the clearance queries run on it.
 //!
 //! **Layout.** The primitives are sorted along a Morton (Z-order) curve of their box centres
-//! (16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`]
+//! (up to 16 bits per axis over the cube around the set's bounds), cut into buckets of [`BUCKET`]
 //! consecutive primitives, and the buckets are the leaves (a power of two of them, padded with
 //! empty boxes) of a complete binary tree stored implicitly in pre-order: a node of a subtree of
 //! `h` levels at index `i` has its children at `i + 1` and `i + 2^(h−1)`, so every subtree is
@@ -38,66 +38,97 @@ const EMPTY: WorldAabb = WorldAabb {
     maxs: Vec3::new(Real::NEG_INFINITY, Real::NEG_INFINITY, Real::NEG_INFINITY),
 };
 
-/// Bits per axis of a Morton key: 65 536 cells along each side of the set's bounds, finer
+/// Most bits per axis of a Morton key: 65 536 cells along each side of the set's bounds, finer
 /// than any bucket of a set of up to 2³² primitives needs in practice, and a 48-bit key.
 const MORTON_BITS: u32 = 16;
 
-/// Sorts 48-bit Morton keys (with their payloads) by key: a least-significant-digit radix sort,
-/// four passes of 12 bits, stable, linear in the count (a comparison sort of 10⁵ keys took
-/// most of a point cloud's build).
-fn radix_sort(keys: &mut Vec<(u64, u32)>) {
-    const BITS: u32 = 12;
-    const RADIX: usize = 1 << BITS;
-    let mut other = vec![(0u64, 0u32); keys.len()];
-    for pass in 0..(3 * MORTON_BITS).div_ceil(BITS) {
-        let shift = pass * BITS;
-        let mut count = [0usize; RADIX];
-        for &(k, _) in keys.iter() {
-            count[((k >> shift) as usize) & (RADIX - 1)] += 1;
+/// Bits per axis of the Morton keys of `count` primitives, and the bits their indices take: a
+/// key and its primitive's index share one `u64` (key above index), so that the sort moves 8
+/// bytes a primitive, not 16. Up to 2¹⁶ primitives the key has all [`MORTON_BITS`] per axis;
+/// beyond, one bit less per three index bits (15 up to 2¹⁹, 14 up to 2²², …): cells of
+/// 1/32 768 of the set's extent at 10⁵ primitives, still far finer than their spacing.
+fn key_bits(count: usize) -> (u32, u32) {
+    let index_bits = usize::BITS - count.saturating_sub(1).leading_zeros();
+    (MORTON_BITS.min((u64::BITS - index_bits) / 3), index_bits)
+}
+
+/// Digit width of [`radix_sort`]: at most four passes over a 48-bit key, 4096 counters each.
+const RADIX_BITS: u32 = 12;
+
+/// Sorts `keys` by their bits `low .. low + bits` (at most 48), stably: a least-significant-
+/// digit radix sort, passes of 12 bits, linear in the count (a comparison sort of 10⁵ keys took
+/// most of a point cloud's build). Every pass's digit counts come from one read of the keys,
+/// and a pass in which every key has the same digit is skipped.
+fn radix_sort(keys: &mut Vec<u64>, low: u32, bits: u32) {
+    const RADIX: usize = 1 << RADIX_BITS;
+    debug_assert!(u32::try_from(keys.len()).is_ok(), "counts fit u32");
+    debug_assert!(bits <= 48 && low + bits <= u64::BITS);
+    let shift = |pass: usize| low + pass as u32 * RADIX_BITS;
+    let mut count = vec![[0u32; RADIX]; bits.div_ceil(RADIX_BITS) as usize];
+    for &k in keys.iter() {
+        for (pass, c) in count.iter_mut().enumerate() {
+            c[((k >> shift(pass)) as usize) & (RADIX - 1)] += 1;
         }
-        if count.contains(&keys.len()) {
+    }
+    let mut other = Vec::new();
+    for (pass, c) in count.iter_mut().enumerate() {
+        if c.iter().any(|&n| n as usize == keys.len()) {
             // Every key has the same digit here: this pass would not move anything.
             continue;
         }
         let mut at = 0;
-        for c in count.iter_mut() {
+        for c in c.iter_mut() {
             let n = *c;
             *c = at;
             at += n;
         }
+        if other.len() != keys.len() {
+            other = vec![0u64; keys.len()];
+        }
+        // The last pass may reach above `low + bits`: those bits are zero in a Morton key.
+        let shift = shift(pass);
         for &e in keys.iter() {
-            let d = ((e.0 >> shift) as usize) & (RADIX - 1);
-            other[count[d]] = e;
-            count[d] += 1;
+            let d = ((e >> shift) as usize) & (RADIX - 1);
+            other[c[d] as usize] = e;
+            c[d] += 1;
         }
         std::mem::swap(keys, &mut other);
     }
 }
 
-/// Fills `boxes[i..]` with the subtree of `levels` levels over the leaves from `first`, in
-/// pre-order, and returns its box.
+/// Appends to `boxes` (in pre-order, so that the node at index `i` lands at `boxes[i]`) the
+/// subtree of `levels` levels over the leaves from `first`, where leaves from `buckets` on are
+/// padding and `leaf(j)` is the box of bucket `j`; returns the subtree's box.
 fn fill(
-    boxes: &mut [WorldAabb],
-    leaf_boxes: &[WorldAabb],
-    i: usize,
+    boxes: &mut Vec<WorldAabb>,
+    leaf: &impl Fn(usize) -> WorldAabb,
     levels: u32,
     first: usize,
+    buckets: usize,
 ) -> WorldAabb {
-    let b = if levels == 1 {
-        leaf_boxes[first]
-    } else {
-        let l = fill(boxes, leaf_boxes, i + 1, levels - 1, first);
-        let r = fill(
-            boxes,
-            leaf_boxes,
-            i + (1 << (levels - 1)),
-            levels - 1,
-            first + (1 << (levels - 2)),
-        );
-        WorldAabb {
-            mins: l.mins.inf(&r.mins),
-            maxs: l.maxs.sup(&r.maxs),
-        }
+    if first >= buckets {
+        // Padding only: empty boxes all the way down.
+        boxes.resize(boxes.len() + (1 << levels) - 1, EMPTY);
+        return EMPTY;
+    }
+    if levels == 1 {
+        let b = leaf(first);
+        boxes.push(b);
+        return b;
+    }
+    let i = boxes.len();
+    boxes.push(EMPTY);
+    let l = fill(boxes, leaf, levels - 1, first, buckets);
+    let r = fill(
+        boxes,
+        leaf,
+        levels - 1,
+        first + (1 << (levels - 2)),
+        buckets,
+    );
+    let b = WorldAabb {
+        mins: l.mins.inf(&r.mins),
+        maxs: l.maxs.sup(&r.maxs),
     };
     boxes[i] = b;
     b
@@ -126,62 +157,69 @@ fn spread(x: u64) -> u64 {
     x
 }
 
-impl BoxTree {
-    /// Builds the tree over `count` primitives whose world boxes `bounds(i)` gives, and returns
-    /// it with the order in which the caller must store the primitives: position `k` of the
-    /// sorted set is the caller's primitive `order[k]`. Bucket `j` holds sorted positions
-    /// `j * BUCKET .. min((j + 1) * BUCKET, count)`.
-    pub(crate) fn build(count: usize, bounds: impl Fn(usize) -> WorldAabb) -> (Self, Vec<u32>) {
-        assert!(
-            count <= u32::MAX as usize,
-            "primitive count exceeds u32 indices"
-        );
-        let centre = |b: &WorldAabb| (b.mins + b.maxs) * 0.5;
-        let mut lo = Vec3::repeat(Real::INFINITY);
-        let mut hi = Vec3::repeat(Real::NEG_INFINITY);
-        for i in 0..count {
-            let c = centre(&bounds(i));
-            lo = lo.inf(&c);
-            hi = hi.sup(&c);
-        }
-        let cells = ((1u64 << MORTON_BITS) - 1) as Real;
-        // One scale for the three axes, so that the curve's cells are cubes: scaled per axis,
-        // a flat set (a floor, a sheet) would have its thin axis stretched to the others'
-        // length, and a bucket would gather primitives of one height from far apart.
-        let extent = (hi - lo).max();
-        let scale = if extent > 0.0 { cells / extent } else { 0.0 };
-        let mut keys: Vec<(u64, u32)> = (0..count)
-            .map(|i| {
-                let q = (centre(&bounds(i)) - lo) * scale;
-                let cell = |x: Real| x.clamp(0.0, cells) as u64;
-                let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
-                (code, i as u32)
-            })
-            .collect();
-        radix_sort(&mut keys);
-        let order: Vec<u32> = keys.into_iter().map(|(_, i)| i).collect();
+/// The order of `count` primitives along the Morton curve of their centres (`centre(i)`,
+/// world frame, finite): position `k` of the sorted set is primitive `order[k]`; equal keys
+/// keep their index order.
+pub(crate) fn morton_order(count: usize, centre: impl Fn(usize) -> Vec3) -> Vec<u32> {
+    assert!(
+        count <= u32::MAX as usize,
+        "primitive count exceeds u32 indices"
+    );
+    let mut lo = Vec3::repeat(Real::INFINITY);
+    let mut hi = Vec3::repeat(Real::NEG_INFINITY);
+    for i in 0..count {
+        let c = centre(i);
+        lo = lo.inf(&c);
+        hi = hi.sup(&c);
+    }
+    let (axis_bits, index_bits) = key_bits(count);
+    let cells = ((1u64 << axis_bits) - 1) as Real;
+    // One scale for the three axes, so that the curve's cells are cubes: scaled per axis,
+    // a flat set (a floor, a sheet) would have its thin axis stretched to the others'
+    // length, and a bucket would gather primitives of one height from far apart.
+    let extent = (hi - lo).max();
+    let scale = if extent > 0.0 { cells / extent } else { 0.0 };
+    let mut keys: Vec<u64> = (0..count)
+        .map(|i| {
+            let q = (centre(i) - lo) * scale;
+            // Through i32 (cells < 2¹⁷, so the same integer): one conversion instruction, where
+            // a conversion to u64 is a branchy sequence on x86-64 before AVX-512.
+            let cell = |x: Real| x.clamp(0.0, cells) as i32 as u64;
+            let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
+            (code << index_bits) | i as u64
+        })
+        .collect();
+    // The indices below the keys are in order already, and the sort is stable.
+    radix_sort(&mut keys, index_bits, 3 * axis_bits);
+    let index = (1u64 << index_bits) - 1;
+    keys.into_iter().map(|k| (k & index) as u32).collect()
+}
 
+impl BoxTree {
+    /// The tree over `count` primitives already in the curve's order ([`morton_order`]), whose
+    /// world boxes `sorted_bounds(k)` gives by sorted position. Bucket `j` holds sorted
+    /// positions `j * BUCKET .. min((j + 1) * BUCKET, count)`.
+    pub(crate) fn over_sorted(count: usize, sorted_bounds: impl Fn(usize) -> WorldAabb) -> Self {
         let buckets = count.div_ceil(BUCKET).max(1);
         let leaves = buckets.next_power_of_two();
-        let mut leaf_boxes = vec![EMPTY; leaves];
-        for (j, chunk) in order.chunks(BUCKET).enumerate() {
-            let b = &mut leaf_boxes[j];
-            for &i in chunk {
-                let p = bounds(i as usize);
-                b.mins = b.mins.inf(&p.mins);
-                b.maxs = b.maxs.sup(&p.maxs);
-            }
+        let leaf = |j: usize| {
+            let start = j * BUCKET;
+            (start..(start + BUCKET).min(count)).fold(EMPTY, |b, k| {
+                let p = sorted_bounds(k);
+                WorldAabb {
+                    mins: b.mins.inf(&p.mins),
+                    maxs: b.maxs.sup(&p.maxs),
+                }
+            })
+        };
+        let mut boxes = Vec::with_capacity(2 * leaves - 1);
+        fill(&mut boxes, &leaf, leaves.trailing_zeros() + 1, 0, buckets);
+        debug_assert_eq!(boxes.len(), 2 * leaves - 1);
+        BoxTree {
+            boxes,
+            leaves,
+            count,
         }
-        let mut boxes = vec![EMPTY; 2 * leaves - 1];
-        fill(&mut boxes, &leaf_boxes, 0, leaves.trailing_zeros() + 1, 0);
-        (
-            BoxTree {
-                boxes,
-                leaves,
-                count,
-            },
-            order,
-        )
     }
 
     /// The box of leaf `j`, found by descending the pre-order layout.
@@ -515,6 +553,135 @@ mod tests {
         WorldAabb { mins: p, maxs: p }
     }
 
+    /// The order and tree over primitives with boxes `bounds(i)`, the way the library builds
+    /// them.
+    fn build(count: usize, bounds: impl Fn(usize) -> WorldAabb) -> (BoxTree, Vec<u32>) {
+        let order = morton_order(count, |i| {
+            let b = bounds(i);
+            (b.mins + b.maxs) * 0.5
+        });
+        let tree = BoxTree::over_sorted(count, |k| bounds(order[k] as usize));
+        (tree, order)
+    }
+
+    /// The same build written the plain way (the first version of this module): Morton keys
+    /// sorted by the standard library's stable sort, every leaf's box into an array of its own,
+    /// then the pre-order boxes filled recursively over that array.
+    fn reference_build(
+        count: usize,
+        bounds: impl Fn(usize) -> WorldAabb,
+    ) -> (Vec<WorldAabb>, Vec<u32>) {
+        let centre = |b: &WorldAabb| (b.mins + b.maxs) * 0.5;
+        let (mut lo, mut hi) = (
+            Vec3::repeat(Real::INFINITY),
+            Vec3::repeat(Real::NEG_INFINITY),
+        );
+        for i in 0..count {
+            lo = lo.inf(&centre(&bounds(i)));
+            hi = hi.sup(&centre(&bounds(i)));
+        }
+        let cells = ((1u64 << key_bits(count).0) - 1) as Real;
+        let extent = (hi - lo).max();
+        let scale = if extent > 0.0 { cells / extent } else { 0.0 };
+        let mut keys: Vec<(u64, u32)> = (0..count)
+            .map(|i| {
+                let q = (centre(&bounds(i)) - lo) * scale;
+                let cell = |x: Real| x.clamp(0.0, cells) as u64;
+                let code = spread(cell(q.x)) | (spread(cell(q.y)) << 1) | (spread(cell(q.z)) << 2);
+                (code, i as u32)
+            })
+            .collect();
+        keys.sort_by_key(|&(k, _)| k);
+        let order: Vec<u32> = keys.into_iter().map(|(_, i)| i).collect();
+        let leaves = count.div_ceil(BUCKET).max(1).next_power_of_two();
+        let mut leaf_boxes = vec![EMPTY; leaves];
+        for (j, chunk) in order.chunks(BUCKET).enumerate() {
+            for &i in chunk {
+                let p = bounds(i as usize);
+                leaf_boxes[j].mins = leaf_boxes[j].mins.inf(&p.mins);
+                leaf_boxes[j].maxs = leaf_boxes[j].maxs.sup(&p.maxs);
+            }
+        }
+        fn go(
+            boxes: &mut [WorldAabb],
+            leaves: &[WorldAabb],
+            i: usize,
+            levels: u32,
+            first: usize,
+        ) -> WorldAabb {
+            let b = if levels == 1 {
+                leaves[first]
+            } else {
+                let l = go(boxes, leaves, i + 1, levels - 1, first);
+                let r = go(
+                    boxes,
+                    leaves,
+                    i + (1 << (levels - 1)),
+                    levels - 1,
+                    first + (1 << (levels - 2)),
+                );
+                WorldAabb {
+                    mins: l.mins.inf(&r.mins),
+                    maxs: l.maxs.sup(&r.maxs),
+                }
+            };
+            boxes[i] = b;
+            b
+        }
+        let mut boxes = vec![EMPTY; 2 * leaves - 1];
+        go(&mut boxes, &leaf_boxes, 0, leaves.trailing_zeros() + 1, 0);
+        (boxes, order)
+    }
+
+    #[test]
+    fn the_build_gives_the_plain_builds_order_and_boxes_exactly() {
+        let mut s = 77u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for n in [
+            0usize, 1, 2, 3, 4, 5, 7, 8, 9, 31, 33, 100, 1000, 4097, 20000, 70000,
+        ] {
+            for kind in 0..4 {
+                // Spread points, a flat sheet, many exact duplicates (ties), and small boxes.
+                let prims: Vec<WorldAabb> = (0..n)
+                    .map(|i| {
+                        let p = match kind {
+                            0 => Vec3::new(next(), next(), next()),
+                            1 => Vec3::new(next() * 2.0, next() * 2.0, 1e-3 * next()),
+                            2 => Vec3::new((i % 5) as Real, 0.5, -((i % 3) as Real)),
+                            _ => Vec3::new(next(), next(), next()) * 10.0,
+                        };
+                        let h = if kind == 3 {
+                            Vec3::new(next(), next(), next()).abs() * 0.1
+                        } else {
+                            Vec3::zeros()
+                        };
+                        WorldAabb {
+                            mins: p - h,
+                            maxs: p + h,
+                        }
+                    })
+                    .collect();
+                let (tree, order) = build(n, |i| prims[i]);
+                let (boxes, want) = reference_build(n, |i| prims[i]);
+                assert_eq!(order, want, "n {n} kind {kind}");
+                assert_eq!(tree.boxes.len(), boxes.len());
+                for (a, b) in tree.boxes.iter().zip(&boxes) {
+                    // Bit for bit, the empty padding boxes included.
+                    assert!(
+                        (0..3).all(|j| a.mins[j].to_bits() == b.mins[j].to_bits()
+                            && a.maxs[j].to_bits() == b.maxs[j].to_bits()),
+                        "n {n} kind {kind}: {a:?} vs {b:?}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn nearest_equals_brute_force_and_visits_every_primitive_once_when_unpruned() {
         let mut s = 0x1234_5678_u64;
@@ -526,7 +693,7 @@ mod tests {
         };
         for n in [1usize, 2, 3, 4, 5, 17, 64, 1000] {
             let pts: Vec<Vec3> = (0..n).map(|_| Vec3::new(next(), next(), next())).collect();
-            let (tree, order) = BoxTree::build(n, |i| point_box(pts[i]));
+            let (tree, order) = build(n, |i| point_box(pts[i]));
             let mut sorted_seen = vec![0u32; n];
             for &i in &order {
                 sorted_seen[i as usize] += 1;
@@ -592,29 +759,33 @@ mod tests {
     #[test]
     fn radix_sort_sorts_like_the_standard_sort() {
         let mut s = 5u64;
-        for n in [0usize, 1, 2, 100, 5000] {
-            let mut keys: Vec<(u64, u32)> = (0..n)
-                .map(|i| {
-                    s = s
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    // Few distinct high digits, to exercise skipped passes and ties.
-                    (
-                        (s >> 1)
-                            & if i % 2 == 0 {
-                                0x7fff
-                            } else {
-                                (1 << (3 * MORTON_BITS)) - 1
-                            },
-                        i as u32,
-                    )
-                })
-                .collect();
-            let mut want = keys.clone();
-            want.sort();
-            radix_sort(&mut keys);
-            assert_eq!(keys, want);
+        for (low, bits) in [(0, 48), (17, 45), (20, 42), (3, 12), (5, 13)] {
+            for n in [0usize, 1, 2, 100, 5000] {
+                // Keys above their index, as the build writes them.
+                let mut keys: Vec<u64> = (0..n)
+                    .map(|i| {
+                        s = s
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        // Few distinct high digits, to exercise skipped passes and ties.
+                        let mask = ((1 << bits) - 1) & if i % 2 == 0 { 0x7fff } else { !0 };
+                        (((s >> 1) & mask) << low) | (i as u64 & ((1 << low) - 1))
+                    })
+                    .collect();
+                let mut want = keys.clone();
+                // Stable by key: the index bits below need no sorting of their own.
+                want.sort_by_key(|k| k >> low);
+                radix_sort(&mut keys, low, bits);
+                assert_eq!(keys, want, "low {low} bits {bits} n {n}");
+            }
         }
+        assert_eq!(key_bits(0), (16, 0));
+        assert_eq!(key_bits(1), (16, 0));
+        assert_eq!(key_bits(1 << 16), (16, 16));
+        assert_eq!(key_bits((1 << 16) + 1), (15, 17));
+        assert_eq!(key_bits(100_000), (15, 17));
+        assert_eq!(key_bits(1_000_000), (14, 20));
+        assert_eq!(key_bits(u32::MAX as usize + 1), (10, 32));
     }
 
     #[test]
