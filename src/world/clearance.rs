@@ -405,7 +405,10 @@ pub fn min_clearance(
             // from only to rounding, and ties with it must be kept (the first minimal pair is
             // the one reported).
             let reach = bound + BOUND_SLACK;
-            if link_box.distance(&entry.aabb) > reach {
+            // The boxes' distance bounds a pair's clearance from below only when they are
+            // apart: boxes that meet hold pairs of any depth, which a negative bound (a
+            // penetration found already) must still search.
+            if link_box.distance(&entry.aabb) > reach.max(0.0) {
                 continue;
             }
             let hint = hints.slot(link, obstacle, &mut spare);
