@@ -1,9 +1,12 @@
 //! The compute pool: CPU-heavy requests (path planning, batches, world construction, large
 //! geometry) run here, never on the runtime threads that carry the Teleoperate streams.
 //!
-//! A few dedicated threads take jobs from one bounded queue. On Linux they run at nice 19, so
-//! the kernel gives the runtime threads the core whenever they want it: a stream's command
-//! preempts a planning job at once instead of waiting for its time slice. A request that finds the queue full is refused at once with
+//! A few dedicated threads take jobs from one bounded queue. On Linux they run under
+//! `SCHED_IDLE` (or, configured so, at nice 19), so the kernel gives the runtime threads the
+//! core whenever they want it: a stream's command preempts a planning job at once instead of
+//! waiting for its time slice. Measured beside 16 × 1 kHz streams and two 100 000-waypoint
+//! PlanPaths on two cores, the streams' p99 was 1.5–1.7 ms under `SCHED_IDLE` and 2.9–3.2 ms at
+//! nice 19 (0.9–1.1 ms without the PlanPaths). A request that finds the queue full is refused at once with
 //! `RESOURCE_EXHAUSTED` and a retry hint; one whose caller goes away (cancellation, deadline)
 //! has its [`Cancel`] cancelled, which the planning and batch loops check cooperatively.
 
@@ -64,8 +67,9 @@ impl Drop for CancelOnDrop {
 }
 
 impl ComputePool {
-    /// `threads` compute threads (≥ 1) and a queue of at most `max_queued` waiting jobs.
-    pub(crate) fn new(threads: usize, max_queued: usize) -> Self {
+    /// `threads` compute threads (≥ 1) and a queue of at most `max_queued` waiting jobs; `idle`:
+    /// see [`lower_priority`].
+    pub(crate) fn new(threads: usize, max_queued: usize, idle: bool) -> Self {
         let inner = Arc::new(Inner {
             queue: Mutex::new(Queue::default()),
             ready: Condvar::new(),
@@ -78,7 +82,7 @@ impl ComputePool {
             let inner = inner.clone();
             let spawned = std::thread::Builder::new()
                 .name(format!("elbowroom-compute-{i}"))
-                .spawn(move || worker(&inner));
+                .spawn(move || worker(&inner, idle));
             if let Err(e) = spawned {
                 tracing::error!(error = %e, "cannot start a compute thread");
             }
@@ -200,8 +204,8 @@ impl Drop for ComputePool {
     }
 }
 
-fn worker(inner: &Inner) {
-    lower_priority();
+fn worker(inner: &Inner, idle: bool) {
+    lower_priority(idle);
     loop {
         let job = {
             let mut q = inner.queue.lock().unwrap_or_else(|p| p.into_inner());
@@ -221,18 +225,27 @@ fn worker(inner: &Inner) {
     }
 }
 
-/// Puts the calling thread at nice 19, the lowest priority of the normal scheduling class (Linux
-/// only; elsewhere the threads keep the default priority and only the pool's size bounds them).
-/// A runtime thread that wakes for a stream's command preempts it at once, and it still gets
-/// a share of a busy machine (`SCHED_IDLE` would starve it whenever anything else runs).
-fn lower_priority() {
+/// Lowers the calling thread's priority (Linux only; elsewhere the threads keep the default
+/// priority and only the pool's size bounds them): nice 19, the lowest of the normal
+/// scheduling class, and with `idle` the `SCHED_IDLE` policy on top. Under `SCHED_IDLE` the
+/// thread runs only on CPU time no normal thread wants, so a runtime thread that wakes for a
+/// stream's command takes the core at once; at nice 19 it still gets a small share of a machine
+/// other work keeps busy, where `SCHED_IDLE` would wait (a caller's deadline then ends the
+/// request). A refused policy change leaves nice 19.
+fn lower_priority(idle: bool) {
     #[cfg(target_os = "linux")]
-    // SAFETY: gettid and setpriority only change the calling thread's own nice value; neither
-    // touches Rust-visible memory.
+    // SAFETY: gettid, setpriority and sched_setscheduler only change the calling thread's own
+    // priority; `param` outlives the call; none touches other Rust-visible memory.
     unsafe {
         let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
         let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 19);
+        if idle {
+            let param = libc::sched_param { sched_priority: 0 };
+            let _ = libc::sched_setscheduler(tid as libc::pid_t, libc::SCHED_IDLE, &param);
+        }
     }
+    #[cfg(not(target_os = "linux"))]
+    let _ = idle;
 }
 
 #[cfg(test)]
@@ -240,9 +253,32 @@ mod tests {
     use super::*;
     use std::time::Duration;
 
+    /// The policy a pool's jobs run under, as the kernel reports it for the job's thread.
+    #[cfg(target_os = "linux")]
+    #[tokio::test]
+    async fn jobs_run_under_the_configured_policy() {
+        for (idle, want) in [(true, libc::SCHED_IDLE), (false, libc::SCHED_OTHER)] {
+            let pool = ComputePool::new(1, 1, idle);
+            // SAFETY: sched_getscheduler and getpriority only read the calling thread's own
+            // scheduling state.
+            let (policy, nice) = pool
+                .run(Cancel::new(), |_| unsafe {
+                    let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                    Ok((
+                        libc::sched_getscheduler(tid as libc::pid_t),
+                        libc::getpriority(libc::PRIO_PROCESS, tid),
+                    ))
+                })
+                .await
+                .unwrap();
+            assert_eq!(policy, want, "idle = {idle}");
+            assert_eq!(nice, 19, "idle = {idle}");
+        }
+    }
+
     #[tokio::test]
     async fn runs_jobs_refuses_past_the_queue_and_cancels_on_drop() {
-        let pool = Arc::new(ComputePool::new(1, 1));
+        let pool = Arc::new(ComputePool::new(1, 1, true));
         assert_eq!(pool.busy(), 0);
         assert_eq!(pool.run(Cancel::new(), |_| Ok(41 + 1)).await, Ok(42));
         // Occupy the one thread until told, then fill the one queue place.

@@ -18,6 +18,7 @@
 //! max_worlds = 1024
 //! compute_threads = 0             # heavy requests' threads; 0: one per core
 //! compute_queue = 16              # heavy requests waiting at most
+//! compute_idle = true             # heavy requests get only idle CPU (false: nice 19)
 //! max_connections = 1024
 //!
 //! [timeouts]                      # seconds
@@ -243,6 +244,8 @@ pub struct LimitsFile {
     pub compute_threads: Option<usize>,
     /// See [`Limits::compute_queue`].
     pub compute_queue: Option<usize>,
+    /// See [`Limits::compute_idle`].
+    pub compute_idle: Option<bool>,
     /// See [`Limits::max_connections`].
     pub max_connections: Option<usize>,
 }
@@ -357,6 +360,9 @@ impl LimitsFile {
         set(&mut base.compute_threads, self.compute_threads);
         set(&mut base.compute_queue, self.compute_queue);
         set(&mut base.max_connections, self.max_connections);
+        if let Some(idle) = self.compute_idle {
+            base.compute_idle = idle;
+        }
         base
     }
 }

@@ -84,6 +84,11 @@ pub struct Limits {
     /// Heavy requests waiting for a compute thread at most; one more is refused with
     /// `RESOURCE_EXHAUSTED` and a retry hint.
     pub compute_queue: usize,
+    /// Whether the compute threads run under Linux's `SCHED_IDLE` policy (only CPU time no
+    /// other thread wants: a stream's command preempts a heavy request at once), else at nice
+    /// 19 (a share of a machine that other work keeps busy). Default true; elsewhere than on
+    /// Linux neither applies and only the pool's size bounds the threads.
+    pub compute_idle: bool,
     /// Open client connections at most; further connections are closed as soon as accepted.
     pub max_connections: usize,
 }
@@ -104,6 +109,7 @@ impl Default for Limits {
             max_worlds: 1024,
             compute_threads: 0,
             compute_queue: 16,
+            compute_idle: true,
             max_connections: 1024,
         }
     }
@@ -669,7 +675,11 @@ impl Service {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
             n => n,
         };
-        let compute = compute::ComputePool::new(threads, config.limits.compute_queue);
+        let compute = compute::ComputePool::new(
+            threads,
+            config.limits.compute_queue,
+            config.limits.compute_idle,
+        );
         Service {
             state: Arc::new(State {
                 catalogue: Arc::new(catalogue),
