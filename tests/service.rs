@@ -1071,7 +1071,8 @@ async fn a_tracking_reply_says_how_it_moved() {
         .into_inner();
     let s1 = first.solution.unwrap();
     assert_eq!(s1.outcome, pb::Outcome::Ok as i32);
-    assert_eq!(s1.diagnostics.unwrap().tracking_path, "");
+    let d1 = s1.diagnostics.unwrap();
+    assert_eq!((d1.tracking_path.as_str(), d1.tracking_probes), ("", 0));
     let start = s1.reached.unwrap();
     let target = shifted(&start, 0.03);
     let second = r
@@ -1081,11 +1082,14 @@ async fn a_tracking_reply_says_how_it_moved() {
         .into_inner();
     let s2 = second.solution.unwrap();
     assert_eq!(s2.outcome, pb::Outcome::Tracking as i32, "{s2:?}");
-    let path = s2.diagnostics.as_ref().unwrap().tracking_path.as_str();
+    let d2 = s2.diagnostics.as_ref().unwrap();
+    let path = d2.tracking_path.as_str();
     assert!(
         ["geodesic", "elbow_only", "joint_line"].contains(&path),
         "{path:?}"
     );
+    // A tracking step searched the geodesic, and says how many fractions it tried.
+    assert!(d2.tracking_probes >= 1, "{d2:?}");
     let gap = |p: &pb::Pose| {
         let (a, b) = (p.translation.unwrap(), target.translation.unwrap());
         ((a.x - b.x).powi(2) + (a.y - b.y).powi(2) + (a.z - b.z).powi(2)).sqrt()

@@ -605,6 +605,7 @@ pub fn diagnostics_out(d: &Diagnostics) -> pb::Diagnostics {
             Some(TrackingPath::JointLine) => "joint_line",
         }
         .to_owned(),
+        tracking_probes: d.tracking_probes,
     }
 }
 
