@@ -30,15 +30,21 @@ struct Epigraph<'a> {
 }
 
 impl Epigraph<'_> {
-    /// The holder at `delta` and the epigraph's value there as `u + g δ` on that holder: the
-    /// optimum of `−w v + ε v²` under `v ≤ cap` and `v ≤` every row.
-    fn at(&self, delta: Real, delta_0: Real, eps: Real) -> (Holder, Real, Real) {
+    /// The holder and value when no row binds: the cap, or the free optimum `w / (2ε)` of
+    /// `−w v + ε v²` when that is lower.
+    fn unconstrained(&self, eps: Real) -> (Holder, Real, Real) {
         let rest = self.w / (2.0 * eps);
-        let mut best = if self.cap <= rest {
+        if self.cap <= rest {
             (Holder::Cap, self.cap, 0.0)
         } else {
             (Holder::Free, rest, 0.0)
-        };
+        }
+    }
+
+    /// The holder at `delta` and the epigraph's value there as `u + g δ` on that holder: the
+    /// optimum of `−w v + ε v²` under `v ≤ cap` and `v ≤` every row.
+    fn at(&self, delta: Real, delta_0: Real, eps: Real) -> (Holder, Real, Real) {
+        let mut best = self.unconstrained(eps);
         let mut level = best.1;
         for (i, r) in self.rows.iter().enumerate() {
             let v = r.at(delta, delta_0);
@@ -54,12 +60,7 @@ impl Epigraph<'_> {
     /// of the rows lowest at `delta`, the one that stays lowest that way (the smallest slope
     /// going right, the largest going left).
     fn side(&self, delta: Real, delta_0: Real, eps: Real, dir: Real) -> (Holder, Real, Real) {
-        let rest = self.w / (2.0 * eps);
-        let mut best = if self.cap <= rest {
-            (Holder::Cap, self.cap, 0.0)
-        } else {
-            (Holder::Free, rest, 0.0)
-        };
+        let mut best = self.unconstrained(eps);
         let mut level = best.1;
         for (i, r) in self.rows.iter().enumerate() {
             let v = r.at(delta, delta_0);
