@@ -21,7 +21,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::transport::Channel;
 use tonic::{Code, Request};
 
-use crate::util::server::{TestServer, pose_cmd, start};
+use crate::util::server::{TestServer, flange_with, pose_cmd, start};
 
 /// A test directory, removed on drop.
 struct Dir(PathBuf);
@@ -203,20 +203,7 @@ async fn next(
 }
 
 async fn flange(ch: &Channel, token: &str, robot: &str, q: &[f64]) -> pb::Pose {
-    KinematicsClient::new(ch.clone())
-        .forward_kinematics(authed(
-            pb::ForwardKinematicsRequest {
-                robot: robot.into(),
-                configurations: vec![pb::Joints { q: q.to_vec() }],
-            },
-            token,
-        ))
-        .await
-        .unwrap()
-        .into_inner()
-        .results[0]
-        .base_from_flange
-        .unwrap()
+    flange_with(ch, robot, q, |r| authed(r.into_inner(), token)).await
 }
 
 const Q: [f64; 7] = [0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3];

@@ -14,7 +14,9 @@ use elbowroom::service::pb::worlds_client::WorldsClient;
 use elbowroom::service::{Limits, Service, ServiceConfig};
 use tokio::sync::{mpsc, oneshot};
 
-use crate::util::server::{Session, TestServer, pose_cmd, spawn_serve, start};
+use crate::util::server::{
+    Session, TestServer, assert_every_reply_in_order, pose_cmd, spawn_serve, start,
+};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 use tonic::transport::Channel;
@@ -978,7 +980,7 @@ async fn bench_client_gets_every_reply_in_order() {
         .unwrap();
     assert_eq!(report.sent, 60, "{}", report.summary());
     assert_eq!(report.received, 60);
-    assert_eq!((report.missing, report.out_of_order), (0, 0));
+    assert_every_reply_in_order(&report);
     assert_eq!(report.rtts.len(), 60);
     assert!(report.quantile(0.5) > 0.0 && report.quantile(0.999) >= report.quantile(0.5));
     srv.stop().await;
@@ -1006,12 +1008,7 @@ async fn bench_client_replaces_a_cloud_under_running_streams() {
         })
         .await
         .unwrap();
-        assert_eq!(
-            (report.missing, report.out_of_order),
-            (0, 0),
-            "{}",
-            report.summary()
-        );
+        assert_every_reply_in_order(&report);
         assert!(report.errors.is_empty(), "{}", report.summary());
         assert!(
             report.outcomes.get("OUTCOME_OK").copied().unwrap_or(0) > 0,
@@ -1282,7 +1279,7 @@ async fn tls_server_answers_a_tls_client_and_refuses_plaintext() {
         "{}",
         report.summary()
     );
-    assert_eq!((report.missing, report.out_of_order), (0, 0));
+    assert_every_reply_in_order(&report);
     assert!(report.errors.is_empty(), "{}", report.summary());
 
     let _ = stop.send(());

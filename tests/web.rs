@@ -17,7 +17,9 @@ use serde_json::Value;
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 
 use crate::util::geometry::IndependentArm;
-use crate::util::server::{Session, TestServer, flange, pose_cmd, start};
+use crate::util::server::{
+    Session, TestServer, assert_every_reply_in_order, flange, pose_cmd, start,
+};
 
 const Q: [f64; 7] = [0.3, 0.6, -0.2, 1.1, 0.4, 0.7, -0.3];
 
@@ -442,12 +444,7 @@ async fn bench_client_viewers_poll_beside_the_streams() {
     })
     .await
     .unwrap();
-    assert_eq!(
-        (report.missing, report.out_of_order),
-        (0, 0),
-        "{}",
-        report.summary()
-    );
+    assert_every_reply_in_order(&report);
     let (n, v) = report.viewers.as_ref().unwrap();
     assert_eq!(*n, 2);
     assert!(v.polls >= 2, "{}", report.summary());

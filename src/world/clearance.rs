@@ -340,14 +340,7 @@ pub fn hinted_clearance_into<E: Extend<PairClearance>>(
             };
             match hit {
                 Some(h) if h.value <= influence => {
-                    let pc = PairClearance {
-                        link,
-                        obstacle,
-                        value: h.value,
-                        normal: h.normal,
-                        point: capsule.point_at(h.t),
-                        t: h.t,
-                    };
+                    let pc = h.pair(link, obstacle, capsule);
                     if min.is_none_or(|m| pc.value < m.value) {
                         min = Some(pc);
                     }
@@ -424,14 +417,7 @@ pub fn min_clearance(
             };
             if h.value <= reach && min.is_none_or(|m| h.value < m.value) {
                 bound = h.value;
-                min = Some(PairClearance {
-                    link,
-                    obstacle,
-                    value: h.value,
-                    normal: h.normal,
-                    point: capsule.point_at(h.t),
-                    t: h.t,
-                });
+                min = Some(h.pair(link, obstacle, capsule));
             }
         }
     }
@@ -600,6 +586,20 @@ struct Hit {
     value: Real,
     normal: Vec3,
     t: Real,
+}
+
+impl Hit {
+    /// The hit as the clearance of the pair (`link`, `obstacle`), its point on `capsule`'s core.
+    fn pair(&self, link: Link, obstacle: usize, capsule: &LinkCapsule) -> PairClearance {
+        PairClearance {
+            link,
+            obstacle,
+            value: self.value,
+            normal: self.normal,
+            point: capsule.point_at(self.t),
+            t: self.t,
+        }
+    }
 }
 
 /// Some unit vector perpendicular to `d` (or z if `d` is zero).

@@ -186,15 +186,37 @@ pub(crate) fn spawn_serve_with(
 
 /// The flange pose of configuration `q` (robot convention, rad) of `robot`, by the server's FK.
 pub(crate) async fn flange(ch: &Channel, robot: &str, q: &[f64]) -> pb::Pose {
+    flange_with(ch, robot, q, |r| r).await
+}
+
+/// [`flange`], with `wrap` dressing the request (e.g. with a token) before it is sent.
+pub(crate) async fn flange_with(
+    ch: &Channel,
+    robot: &str,
+    q: &[f64],
+    wrap: impl FnOnce(
+        tonic::Request<pb::ForwardKinematicsRequest>,
+    ) -> tonic::Request<pb::ForwardKinematicsRequest>,
+) -> pb::Pose {
     KinematicsClient::new(ch.clone())
-        .forward_kinematics(pb::ForwardKinematicsRequest {
+        .forward_kinematics(wrap(tonic::Request::new(pb::ForwardKinematicsRequest {
             robot: robot.into(),
             configurations: vec![pb::Joints { q: q.to_vec() }],
-        })
+        })))
         .await
         .unwrap()
         .into_inner()
         .results[0]
         .base_from_flange
         .unwrap()
+}
+
+/// A bench run lost no reply and got none out of order (the report's summary on failure).
+pub(crate) fn assert_every_reply_in_order(report: &elbowroom::bench_client::BenchReport) {
+    assert_eq!(
+        (report.missing, report.out_of_order),
+        (0, 0),
+        "{}",
+        report.summary()
+    );
 }
