@@ -5,7 +5,7 @@
 //! `SCHED_IDLE` (or, configured so, at nice 19), so the kernel gives the runtime threads the
 //! core whenever they want it: a stream's command preempts a planning job at once instead of
 //! waiting for its time slice. Measured beside 16 × 1 kHz streams and two 100 000-waypoint
-//! PlanPaths on two cores, the streams' p99 was 1.5–1.7 ms under `SCHED_IDLE` and 2.9–3.2 ms at
+//! PlanPaths on two cores, the streams' p99 was 1.5–1.8 ms under `SCHED_IDLE` and 2.9–3.2 ms at
 //! nice 19 (0.9–1.1 ms without the PlanPaths). A request that finds the queue full is refused at once with
 //! `RESOURCE_EXHAUSTED` and a retry hint; one whose caller goes away (cancellation, deadline)
 //! has its [`Cancel`] cancelled, which the planning and batch loops check cooperatively.

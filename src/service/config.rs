@@ -3,6 +3,7 @@
 //! ```toml
 //! addr = "127.0.0.1:50051"        # listen address; port 0 picks a free one
 //! robots = "robots.toml"          # extra robots on top of the built-in catalogue
+//! reflection = true               # serve gRPC reflection (v1 and v1alpha)
 //!
 //! [limits]
 //! max_sessions = 64
@@ -35,8 +36,6 @@
 //!
 //! [worlds]                        # named worlds loaded at start (world files, world frame)
 //! cell = "cell.toml"
-//!
-//! reflection = true               # serve gRPC reflection (v1 and v1alpha)
 //!
 //! [tokens.operator]                # a token, by name (logs and audit lines show the name only)
 //! sha256 = "9f86d081884c7d65…"     # its SHA-256 in hex; or token_file = "op.token",
@@ -486,6 +485,44 @@ mod tests {
         assert!(e.contains("session_default"), "{e}");
         let bad: ServeFile = toml::from_str("[timeouts]\nstart_message = -1.0\n").unwrap();
         assert!(bad.timeouts.apply(Timeouts::default()).is_err());
+    }
+
+    /// `compute_idle` reaches the limits, defaults to true, and is a boolean.
+    #[test]
+    fn compute_idle_is_read_and_defaults_to_idle() {
+        assert!(Limits::default().compute_idle);
+        let f: ServeFile = toml::from_str("[limits]\ncompute_idle = false\n").unwrap();
+        assert!(!f.limits.apply(Limits::default()).compute_idle);
+        let f: ServeFile = toml::from_str("[limits]\ncompute_queue = 2\n").unwrap();
+        assert!(f.limits.apply(Limits::default()).compute_idle);
+        assert!(toml::from_str::<ServeFile>("[limits]\ncompute_idle = 1\n").is_err());
+    }
+
+    /// The example at the top of this module is a valid configuration file.
+    #[test]
+    fn the_documented_example_parses() {
+        let doc: String = include_str!("config.rs")
+            .lines()
+            .take_while(|l| l.starts_with("//!"))
+            .map(|l| l.trim_start_matches("//!").strip_prefix(' ').unwrap_or(""))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let start = doc.find("```toml").expect("a TOML example") + "```toml".len();
+        let end = start + doc[start..].find("```").expect("its end");
+        let f: ServeFile = toml::from_str(&doc[start..end]).unwrap();
+        // Keys land in the tables they are meant for (a key after a table header belongs to it).
+        assert_eq!(f.reflection, Some(true));
+        assert_eq!(f.limits.apply(Limits::default()).max_sessions, 64);
+        assert_eq!(f.worlds.len(), 1);
+        // And the README's `serve.toml`, every key of it.
+        let readme = include_str!("../../README.md");
+        let at = readme
+            .find("`serve.toml` (every key optional")
+            .expect("the README's serve.toml");
+        let start = at + readme[at..].find("```toml").expect("its block") + "```toml".len();
+        let end = start + readme[start..].find("```").expect("its end");
+        let f: ServeFile = toml::from_str(&readme[start..end]).unwrap();
+        assert!(f.limits.apply(Limits::default()).compute_idle);
     }
 
     #[test]
