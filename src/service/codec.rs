@@ -20,12 +20,15 @@ use tonic::codec::{DecodeBuf, Decoder, EncodeBuf, Encoder};
 /// Messages at least this large (bytes on the wire) are converted off the runtime's queue.
 pub(crate) const OFFLOAD_BYTES: usize = 256 * 1024;
 
-/// Runs `f` on this thread after handing the runtime worker's other tasks to another thread,
-/// when this is a multi-thread runtime's worker; otherwise just runs it.
-fn off_the_streams<R>(f: impl FnOnce() -> R) -> R {
+/// Runs `f` on this thread, for a message of `len` bytes from [`OFFLOAD_BYTES`] on after
+/// handing the runtime worker's other tasks to another thread (when this is a multi-thread
+/// runtime's worker).
+fn off_the_streams<R>(len: usize, f: impl FnOnce() -> R) -> R {
     use tokio::runtime::{Handle, RuntimeFlavor};
     match Handle::try_current() {
-        Ok(h) if h.runtime_flavor() == RuntimeFlavor::MultiThread => tokio::task::block_in_place(f),
+        Ok(h) if len >= OFFLOAD_BYTES && h.runtime_flavor() == RuntimeFlavor::MultiThread => {
+            tokio::task::block_in_place(f)
+        }
         _ => f(),
     }
 }
@@ -69,17 +72,12 @@ impl<T: Message> Encoder for MessageEncoder<T> {
 
     fn encode(&mut self, item: T, buf: &mut EncodeBuf<'_>) -> Result<(), Status> {
         let len = item.encoded_len();
-        let mut encode = || {
+        off_the_streams(len, || {
             // `EncodeBuf` grows on demand, so prost's "not enough space" cannot happen.
             buf.reserve(len);
             item.encode(buf)
                 .map_err(|e| Status::internal(format!("encoding a reply: {e}")))
-        };
-        if len >= OFFLOAD_BYTES {
-            off_the_streams(encode)
-        } else {
-            encode()
-        }
+        })
     }
 }
 
@@ -100,21 +98,11 @@ impl<U: Message + Default> Decoder for MessageDecoder<U> {
         // decode with one `Vec3` message a point).
         let r = if buf.chunk().len() == len {
             let bytes = buf.chunk();
-            let decode = || U::decode(bytes).map(Some);
-            let r = if len >= OFFLOAD_BYTES {
-                off_the_streams(decode)
-            } else {
-                decode()
-            };
+            let r = off_the_streams(len, || U::decode(bytes).map(Some));
             buf.advance(len);
             r
         } else {
-            let mut decode = || U::decode(&mut *buf).map(Some);
-            if len >= OFFLOAD_BYTES {
-                off_the_streams(decode)
-            } else {
-                decode()
-            }
+            off_the_streams(len, || U::decode(&mut *buf).map(Some))
         };
         r.map_err(|e| Status::internal(e.to_string()))
     }
@@ -140,7 +128,7 @@ mod tests {
         let check = move || {
             for m in [&small, &large] {
                 let bytes = m.encode_to_vec();
-                let back = off_the_streams(|| pb::Joints::decode(&*bytes)).unwrap();
+                let back = off_the_streams(bytes.len(), || pb::Joints::decode(&*bytes)).unwrap();
                 assert_eq!(&back, m);
             }
         };
