@@ -4,7 +4,9 @@
 //!
 //! - (a) a 3 cm step of the target, which then stands still;
 //! - (b) random smooth flange paths at 1×, 2.5× and 5× a comfortable speed (peak ≈ 0.2, 0.5,
-//!   1.0 m/s), free space, each followed by 1 s of standing still;
+//!   1.0 m/s), free space, each followed by 1 s of standing still; only paths that stay in the
+//!   reachable workspace are kept (every 10th target has a configuration inside the position
+//!   limits on the seed's branch), as leaving it is family (d);
 //! - (c) the same at 2.5× with 16 balls placed 3–12 cm from the links along the free-space run;
 //! - (d) a path that leaves the reachable workspace for a stretch and comes back;
 //! - (e) a wall that closes in on the elbow while the flange stands still: the only safe
@@ -33,10 +35,10 @@
 //! A second table puts the free-space families (b) beside a first-order differential-IK tracker
 //! run on the same targets within the same joint limits and speeds
 //! (`elbowroom::redundancy::descent::joint_step` each period, "exact" within 10⁻⁶ m and rad):
-//! over all paths, and over the paths whose every target (every 25th checked) has a
-//! configuration inside the position limits on the seed's branch. Its third column is the share
-//! of targets with none on the seed's branch and with none on any branch: where no tracker
-//! within these limits can be exact.
+//! on the paths of family (b), and on the first paths drawn for it, kept or not, to show what
+//! leaving the reachable workspace does to both. Its third column is the share of targets
+//! (every 10th) with no configuration inside the position limits on the seed's branch and on
+//! no branch at all: where no tracker within these limits can be exact.
 
 use std::time::Instant;
 
@@ -52,6 +54,9 @@ use rand::{RngExt, SeedableRng, rngs::StdRng};
 mod walls;
 
 const DT: Real = 1e-3;
+
+/// Sessions whose largest position lag is above this (metres) are listed with `--why`.
+const LAG_NOTED: Real = 0.048;
 
 /// A configuration away from the limits and the singular configurations.
 fn regular_q(arm: &ArmModel, rng: &mut StdRng) -> JointVector {
@@ -154,6 +159,7 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
     let mut exact_at = None;
     let mut tail: std::collections::BTreeMap<String, usize> = Default::default();
     let mut last_err = (0.0, 0.0);
+    let mut worst = (0.0, 0, String::new());
     let end_safe = safe_at(
         arm,
         s.worlds.last().unwrap(),
@@ -199,6 +205,17 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
         let Some(q) = sol.q else { continue };
         let (dp, dr) = pose_error(&forward_kinematics(arm, &q), target);
         last_err = (dp, dr);
+        if dp > worst.0 {
+            worst = (
+                dp,
+                k,
+                format!(
+                    "{} {}",
+                    sol.outcome.name(),
+                    sol.binding.map_or(String::new(), |b| b.to_string())
+                ),
+            );
+        }
         fam.lag_mm.push(dp * 1e3);
         fam.lag_mrad.push(dr * 1e3);
         if q != prev {
@@ -220,6 +237,15 @@ fn run(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
             }
         }
         prev = q;
+    }
+    if worst.0 > LAG_NOTED {
+        fam.why.push(format!(
+            "lag {:.1} mm at step {} ({} before the stop), answered {}",
+            worst.0 * 1e3,
+            worst.1,
+            s.stop as isize - worst.1 as isize,
+            worst.2
+        ));
     }
     let need = need_after_stop(arm, s, q_at_stop.as_ref());
     match exact_at {
@@ -397,7 +423,7 @@ fn run_baseline(arm: &ArmModel, s: &Scenario, fam: &mut Family) {
 }
 
 /// Where a free-space path's targets can be reached at all: the fraction of its targets
-/// (every 25th) with no configuration inside the position limits on the seed's branch, and on
+/// (every 10th) with no configuration inside the position limits on the seed's branch, and on
 /// no branch at all (180 elbow angles sampled per branch, each re-checked by FK).
 fn unreachable_share(arm: &ArmModel, s: &Scenario) -> (Real, Real) {
     let branch = Branch::of(&s.q0);
@@ -410,7 +436,7 @@ fn unreachable_share(arm: &ArmModel, s: &Scenario) -> (Real, Real) {
         })
     };
     let (mut n, mut off_branch, mut off_all) = (0, 0, 0);
-    for t in s.targets.iter().step_by(25) {
+    for t in s.targets.iter().step_by(10) {
         n += 1;
         if !reach(t, branch) {
             off_branch += 1;
@@ -422,47 +448,37 @@ fn unreachable_share(arm: &ArmModel, s: &Scenario) -> (Real, Real) {
     (off_branch as Real / n as Real, off_all as Real / n as Real)
 }
 
-/// The free-space families side by side with the first-order baseline tracker, over all paths
-/// and over the paths whose every target stays reachable on the seed's branch. Returns the
-/// baseline's violations (it keeps its limits by construction; the bench checks that too).
-fn compare_free_paths(arm: &ArmModel, families: &[(&str, Vec<Scenario>)]) -> usize {
+/// The free-space families side by side with the first-order baseline tracker: on the paths of
+/// family (b), which stay reachable on the seed's branch, and on the first paths drawn for it,
+/// kept or not (some leave the joint limits). Returns the baseline's violations (it keeps its
+/// limits by construction; the bench checks that too).
+fn compare_free_paths(arm: &ArmModel, families: &[(&str, Vec<Scenario>, Vec<Scenario>)]) -> usize {
     println!();
     println!(
         "| free-space family | paths | targets off the seed's branch / off every branch | tracker | exact | lag max / mean (mm) | lag max / mean (mrad) | stop → exact (ms) | never exact again |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut violations = 0;
-    for (label, paths) in families {
-        let shares: Vec<(Real, Real)> = paths.iter().map(|s| unreachable_share(arm, s)).collect();
-        let on_branch: Vec<&Scenario> = paths
-            .iter()
-            .zip(&shares)
-            .filter(|(_, sh)| sh.0 == 0.0)
-            .map(|(s, _)| s)
-            .collect();
-        let mean_off = |i: usize| {
-            100.0
-                * shares
-                    .iter()
-                    .map(|sh| if i == 0 { sh.0 } else { sh.1 })
-                    .sum::<Real>()
-                / shares.len() as Real
-        };
-        for (which, set) in [
-            ("all", paths.iter().collect::<Vec<_>>()),
-            ("staying on the branch", on_branch),
-        ] {
-            if set.is_empty() {
-                continue;
-            }
-            let off = if which == "all" {
-                format!("{:.1} % / {:.1} %", mean_off(0), mean_off(1))
-            } else {
-                "0 % / 0 %".into()
+    for (label, kept, drawn) in families {
+        for (which, set) in [("family (b)", kept), ("first drawn, unfiltered", drawn)] {
+            let shares: Vec<(Real, Real)> = set.iter().map(|s| unreachable_share(arm, s)).collect();
+            let mean_off = |i: usize| {
+                100.0
+                    * shares
+                        .iter()
+                        .map(|sh| if i == 0 { sh.0 } else { sh.1 })
+                        .sum::<Real>()
+                    / shares.len().max(1) as Real
             };
-            for tracker in ["resolver", "baseline"] {
+            let leaving = shares.iter().filter(|sh| sh.0 > 0.0).count();
+            let off = format!(
+                "{:.1} % / {:.1} % ({leaving} paths leave)",
+                mean_off(0),
+                mean_off(1)
+            );
+            for tracker in ["resolver", "first-order"] {
                 let mut fam = Family::default();
-                for s in &set {
+                for s in set {
                     if tracker == "resolver" {
                         run(arm, s, &mut fam);
                     } else {
@@ -658,11 +674,11 @@ fn main() {
 
     // (b) random smooth paths at 1×, 2.5×, 5× a comfortable 0.2 m/s.
     let mut with_balls = Vec::new();
-    let mut free_paths: Vec<(&str, Vec<Scenario>)> = Vec::new();
+    let mut free_paths: Vec<(&str, Vec<Scenario>, Vec<Scenario>)> = Vec::new();
     for (factor, label) in [(1.0, "1×"), (2.5, "2.5×"), (5.0, "5×")] {
         let mut fam = Family::default();
-        let mut these = Vec::new();
-        for _ in 0..runs {
+        let (mut these, mut drawn) = (Vec::new(), Vec::new());
+        while these.len() < runs {
             let q0 = regular_q(&arm, &mut rng);
             let mut targets =
                 wave_path(&forward_kinematics(&arm, &q0), 0.2 * factor, 2000, &mut rng);
@@ -674,6 +690,16 @@ fn main() {
                 worlds: vec![World::new()],
                 stop: 2000,
             };
+            // Family (b) stays in the reachable workspace, where a tracker within the limits
+            // can be exact all along; leaving it is family (d). The first draws, kept or not,
+            // are run again beside the first-order tracker to show what leaving it costs.
+            let stays = unreachable_share(&arm, &s).0 == 0.0;
+            if drawn.len() < runs {
+                drawn.push(s.clone());
+            }
+            if !stays {
+                continue;
+            }
             run(&arm, &s, &mut fam);
             if factor == 2.5 {
                 with_balls.push(s.clone());
@@ -681,7 +707,7 @@ fn main() {
             these.push(s);
         }
         violations += print(&format!("(b) smooth paths {label}, free space"), &mut fam);
-        free_paths.push((label, these));
+        free_paths.push((label, these, drawn));
     }
 
     // (c) the 2.5× paths with 16 balls near the links.

@@ -1239,3 +1239,63 @@ fn a_session_without_state_starts_where_the_joint_margin_is_largest_over_all_bra
         "the starts did not range over the branches: {branches:?}"
     );
 }
+
+/// The singular margin (`ResolverSettings::singular_margin_scale`): holding a pose whose
+/// configuration has the wrist near its singular set (0.05 ≤ |q6| ≤ 0.2 rad), the elbow turns so
+/// that |q6| grows, never shrinks, and every step stays exact; it ends farther from the
+/// singular set than with the term off (where only the joint-limit margins move the elbow).
+/// Each configuration is checked by the test's own FK.
+#[test]
+fn holding_a_pose_the_elbow_turns_the_wrist_away_from_its_singular_set() {
+    let model = preset("iiwa14").unwrap();
+    let world = World::new();
+    let mut rng = Rng::new(0x51A6);
+    let (mut tried, mut grew) = (0, 0);
+    while tried < 20 {
+        let mut q0 = random_q(&model, &mut rng, 0.6);
+        q0[5] = if rng.unit() < 0.5 { -1.0 } else { 1.0 } * rng.range(0.05, 0.2);
+        if q0[1].abs() < 0.3 || q0[3].abs() < 0.3 {
+            continue;
+        }
+        tried += 1;
+        let pose = forward_kinematics(&model, &q0);
+        let hold = |scale: Real| {
+            let settings = ResolverSettings {
+                singular_margin_scale: scale,
+                ..ResolverSettings::default()
+            };
+            let mut r = Resolver::new(&model, settings).unwrap();
+            r.seed(&q0, world.version());
+            let mut q = q0;
+            for k in 0..200 {
+                let sol = r.step(&world, &command(pose, 1e-3)).unwrap();
+                assert_eq!(sol.outcome, Outcome::Ok, "q0 {:?} step {k}", q0.as_slice());
+                let next = sol.q.unwrap();
+                check_safe(&model, &world, 0.0, &pose, &next).unwrap();
+                assert!(
+                    next[5].abs() >= q[5].abs() - 1e-9 || scale == 0.0,
+                    "q0 {:?} step {k}: |q6| {} → {}",
+                    q0.as_slice(),
+                    q[5].abs(),
+                    next[5].abs()
+                );
+                q = next;
+            }
+            q
+        };
+        let with = hold(ResolverSettings::default().singular_margin_scale);
+        let without = hold(0.0);
+        assert!(
+            with[5].abs() >= without[5].abs() - 1e-9,
+            "q0 {:?}: |q6| ends at {} with the term, {} without",
+            q0.as_slice(),
+            with[5].abs(),
+            without[5].abs()
+        );
+        if with[5].abs() > without[5].abs() + 0.01 {
+            grew += 1;
+        }
+    }
+    // Some poses leave no room (joint limits, or q6 already as far as α can take it): most do.
+    assert!(grew >= 15, "|q6| grew more on {grew} of {tried} poses");
+}

@@ -148,6 +148,14 @@ pub struct ResolverSettings {
     /// `lookahead` more periods, so a joint that is about to run into its limit is unloaded
     /// early. Default 4.
     pub speed_lookahead: Real,
+    /// Distance from the shoulder's and the wrist's singular sets (q2 = 0, q6 = 0 in DH
+    /// radians) that counts as mid-range in the margin epigraph, radians: `|q_j| / scale` joins
+    /// the normalised position margins (same cap), so the QP keeps the elbow angle whose q2 and
+    /// q6 stay away from 0, where following a turning flange needs joint rates no limit allows
+    /// (q1 and q3, or q5 and q7, turning against each other) and the session, which keeps its
+    /// branch, cannot cross. Left out while the world's planes move, so that nothing slows the
+    /// swing-ahead ([`ResolverSettings::swing_horizon`]). 0 turns the term off. Default 2.
+    pub singular_margin_scale: Real,
     /// Swing-ahead horizon, seconds (≥ 0; 0 turns it off): when the world's planes move
     /// between two commands, each is extrapolated at its last velocity (normal and offset
     /// alike, measured over the last dt) this far ahead, and the elbow is kept inside the
@@ -190,6 +198,7 @@ impl Default for ResolverSettings {
             tracking_samples: 8,
             speed_margin_weight: 1.0,
             speed_lookahead: 4.0,
+            singular_margin_scale: 2.0,
             swing_horizon: 0.3,
         }
     }
@@ -309,6 +318,12 @@ impl ResolverSettings {
             "speed_lookahead",
             self.speed_lookahead,
             self.speed_lookahead >= 0.0,
+            "must be ≥ 0",
+        )?;
+        check(
+            "singular_margin_scale",
+            self.singular_margin_scale,
+            self.singular_margin_scale >= 0.0,
             "must be ≥ 0",
         )?;
         check(
@@ -1143,6 +1158,25 @@ impl<'m> Resolver<'m> {
         self.dq_lin = JointVector::from_fn(|j, _| angle_diff(q1[j], q2[j]) / (2.0 * FD_STEP));
         let (q, qp, qm) = (map.from_dh(&q0), map.from_dh(&q1), map.from_dh(&q2));
         self.margins.clear();
+        // The session keeps its branch, so the shoulder's and the wrist's singular sets
+        // (q2 = 0, q6 = 0 in DH) bound it like limits: near them a tracking flange needs joint
+        // rates no limit allows (q1 and q3, or q5 and q7, turning against each other). q4 is
+        // left out: it follows the pose alone, and a row no α can move would flatten the
+        // epigraph.
+        // While planes move, the swing-ahead's way out is the one the race decided, run at
+        // full rate: nothing else may pull the elbow elsewhere.
+        let scale = self.settings.singular_margin_scale;
+        if scale > 0.0 && self.plane_drift.is_empty() {
+            for j in [1, 5] {
+                let row = LinearRow {
+                    value: q0[j].abs() / scale,
+                    slope: q0[j].signum() * self.dq_lin[j] / scale,
+                };
+                if row.value - row.slope.abs() * reach <= self.settings.margin_cap {
+                    self.margins.push(row);
+                }
+            }
+        }
         for j in 0..7 {
             let (lo, hi) = (m.lower()[j], m.upper()[j]);
             if lo <= -PI && hi >= PI {

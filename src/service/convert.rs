@@ -186,6 +186,11 @@ pub fn settings(
                 o.swing_horizon,
                 &mut s.swing_horizon,
             ),
+            (
+                "options.singular_margin_scale",
+                o.singular_margin_scale,
+                &mut s.singular_margin_scale,
+            ),
         ] {
             if let Some(x) = value {
                 if !(x.is_finite() && x >= 0.0) {
@@ -696,6 +701,7 @@ mod tests {
             speed_margin_weight: Some(0.25),
             speed_lookahead: Some(2.5),
             swing_horizon: Some(0.125),
+            singular_margin_scale: Some(0.75),
         };
         let s = settings(&d, Some(&o)).unwrap();
         assert_eq!(
@@ -704,9 +710,10 @@ mod tests {
                 s.alpha_rate,
                 s.speed_margin_weight,
                 s.speed_lookahead,
-                s.swing_horizon
+                s.swing_horizon,
+                s.singular_margin_scale
             ),
-            (0.031, 1.7, 0.25, 2.5, 0.125)
+            (0.031, 1.7, 0.25, 2.5, 0.125, 0.75)
         );
         let none = settings(&d, Some(&pb::ResolverOptions::default())).unwrap();
         assert_eq!(
