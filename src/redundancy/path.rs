@@ -111,7 +111,7 @@ pub enum PlanStage {
 const CANCEL_EVERY: usize = 64;
 
 /// Progress reported to [`plan_path_with`]'s callback: the stage and the waypoints done of
-/// the total (called at most every [`CANCEL_EVERY`] waypoints).
+/// the total (called at most every 64 waypoints).
 pub type Progress<'a> = &'a mut dyn FnMut(PlanStage, usize, usize);
 
 /// Waypoints probed when choosing the path's branch.

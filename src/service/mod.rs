@@ -9,7 +9,7 @@
 //! - `web`: the live view's HTTP routes (`serve --web-addr`).
 //!
 //! The catalogue is immutable and shared through an [`Arc`]. Worlds are [`Arc`] snapshots held
-//! in an [`ArcSwap`]: readers (every step of every session) load the current snapshot without a
+//! in an `ArcSwap`: readers (every step of every session) load the current snapshot without a
 //! lock; writers clone, change and swap it under a per-world mutex, bumping its version. A
 //! teleoperation session owns its [`Resolver`](crate::redundancy::Resolver) inside the task that
 //! serves it, so steps take no lock either.

@@ -140,7 +140,7 @@ impl RedisStore {
     ///
     /// # Errors
     /// [`StoreError`] naming the URL (without its password) when it is malformed or the
-    /// server does not answer within [`CONNECT_TIMEOUT`].
+    /// server does not answer within a second.
     pub fn open(url: &str) -> Result<Self, StoreError> {
         let location = redacted(url);
         let client = redis::Client::open(url)

@@ -1,5 +1,5 @@
 //! Point clouds as obstacles: sensor points, each the centre of a ball of one radius, in a
-//! [`BoxTree`] so that the nearest point to a link costs logarithmically many distance
+//! bounding-box tree (a Morton-ordered implicit binary tree) so that the nearest point to a link costs logarithmically many distance
 //! evaluations, and a cloud of 10⁵ points is built in a few milliseconds (a Morton sort and two
 //! linear passes), fast enough to replace one at sensor rate.
 //!

@@ -1,4 +1,4 @@
-//! Triangle meshes as obstacles: world-frame triangles in a [`BoxTree`], the exact distance
+//! Triangle meshes as obstacles: world-frame triangles in a bounding-box tree, the exact distance
 //! from a link's core segment to the nearest triangle, and the inside test of closed meshes.
 //!
 //! **Open and closed.** A mesh is *closed* when it is watertight and consistently oriented:
