@@ -152,11 +152,9 @@ fn step_bench(
             black_box(sol)
         })
     });
+    // A filter that leaves this bench out leaves it at 0 of 0; the whole path above was Ok.
     eprintln!("{name}: {ok} of {total} steps Ok");
-    assert!(
-        total > 0 && ok == total,
-        "{name}: only {ok} of {total} steps Ok"
-    );
+    assert_eq!(ok, total, "{name}: only {ok} of {total} steps Ok");
 }
 
 fn meshes(c: &mut Criterion) {

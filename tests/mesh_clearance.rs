@@ -176,6 +176,8 @@ proptest! {
             (rng.direction() * rng.range(0.0, 0.5)).into(),
             rng.rotation(),
         );
+        // A quarter of the clouds in the world frame already (read in place by the scene).
+        let pose = if rng.below(4) == 0 { Pose::identity() } else { pose };
         let n = 1 + rng.below(400);
         let points: Vec<Vec3> = (0..n).map(|_| rng.direction() * rng.range(0.0, 0.4)).collect();
         let radius = rng.range(0.001, 0.03);

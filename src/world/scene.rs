@@ -682,19 +682,30 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
             if points.is_empty() {
                 return Err(SceneError::EmptyCloud { name: name() });
             }
-            // Checked and moved to the world frame in one pass over the points.
+            // Checked and moved to the world frame in one pass over the points; a sensor's
+            // points often come in the world frame already (identity pose), and then the tree
+            // reads them where they are.
             let mut finite = true;
-            let world: Vec<Vec3> = points
-                .iter()
-                .map(|v| {
-                    finite &= v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
-                    to_world(pose, v)
-                })
-                .collect();
+            let mut check =
+                |v: &Vec3| finite &= v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
+            let moved: Vec<Vec3>;
+            let world: &[Vec3] = if *pose == Pose::identity() {
+                points.iter().for_each(&mut check);
+                points
+            } else {
+                moved = points
+                    .iter()
+                    .map(|v| {
+                        check(v);
+                        to_world(pose, v)
+                    })
+                    .collect();
+                &moved
+            };
             if !finite {
                 return Err(not_finite("cloud point"));
             }
-            let cloud = CloudTree::new(&world, *radius);
+            let cloud = CloudTree::new(world, *radius);
             let aabb = cloud.aabb();
             (Prepared::Cloud(cloud), aabb)
         }
@@ -999,6 +1010,35 @@ mod tests {
                 },
                 |e| matches!(e, SceneError::NotFinite { what: "normal", .. }),
             ),
+            (
+                S::PointCloud {
+                    points: vec![],
+                    radius: 0.01,
+                },
+                |e| matches!(e, SceneError::EmptyCloud { .. }),
+            ),
+            (
+                S::PointCloud {
+                    points: vec![Vec3::zeros()],
+                    radius: 0.0,
+                },
+                |e| matches!(e, SceneError::NonPositive { what: "radius", .. }),
+            ),
+            (
+                S::PointCloud {
+                    points: vec![Vec3::zeros(), Vec3::new(0.1, nan, 0.0)],
+                    radius: 0.01,
+                },
+                |e| {
+                    matches!(
+                        e,
+                        SceneError::NotFinite {
+                            what: "cloud point",
+                            ..
+                        }
+                    )
+                },
+            ),
         ];
         let mut scene = Scene::new();
         for (shape, is_expected) in cases {
@@ -1008,6 +1048,28 @@ mod tests {
             // Messages name the obstacle.
             assert!(err.to_string().contains("\"o\""), "{err}");
         }
+        // A cloud already in the world frame (identity pose) is read in place: checked all the
+        // same.
+        let err = scene
+            .add(Obstacle::new(
+                "o",
+                S::PointCloud {
+                    points: vec![Vec3::zeros(), Vec3::new(0.1, 0.0, Real::INFINITY)],
+                    radius: 0.01,
+                },
+                Pose::identity(),
+            ))
+            .expect_err("a non-finite point");
+        assert!(
+            matches!(
+                err,
+                SceneError::NotFinite {
+                    what: "cloud point",
+                    ..
+                }
+            ),
+            "{err}"
+        );
         assert!(scene.is_empty());
         assert_eq!(scene.version(), 0, "failed adds must not bump the version");
 
