@@ -1299,3 +1299,27 @@ fn holding_a_pose_the_elbow_turns_the_wrist_away_from_its_singular_set() {
     // Some poses leave no room (joint limits, or q6 already as far as α can take it): most do.
     assert!(grew >= 15, "|q6| grew more on {grew} of {tried} poses");
 }
+
+/// Settings out of their range are refused when the resolver is made, naming the field; the
+/// singular margin accepts 0 (off) and refuses negative and non-finite scales.
+#[test]
+fn out_of_range_settings_are_refused_by_name() {
+    let model = preset("iiwa14").unwrap();
+    for bad in [-0.5, Real::NAN, Real::INFINITY] {
+        let settings = ResolverSettings {
+            singular_margin_scale: bad,
+            ..ResolverSettings::default()
+        };
+        match Resolver::new(&model, settings) {
+            Err(elbowroom::redundancy::ResolveError::Setting { name, .. }) => {
+                assert_eq!(name, "singular_margin_scale", "{bad}")
+            }
+            other => panic!("{bad}: {:?}", other.err()),
+        }
+    }
+    let off = ResolverSettings {
+        singular_margin_scale: 0.0,
+        ..ResolverSettings::default()
+    };
+    assert!(Resolver::new(&model, off).is_ok());
+}
