@@ -32,6 +32,14 @@ pub(crate) const BUCKET: usize = 4;
 /// and a depth-first walk holds at most one deferred sibling per level.
 const STACK: usize = 64;
 
+/// How far (metres) a lower bound may exceed the best distance so far and what it bounds still
+/// be searched: by a tree node, a triangle's prefilters, or a whole obstacle pair. Bounds are
+/// computed in floating point and can exceed what they bound by a few ulps; pruned on such a
+/// bound, a node could hold the nearest primitive by the primitives' own arithmetic, and the
+/// answer would then depend on the order of the search (on the hint). A nanometre is far above
+/// those ulps and far below anything geometric.
+pub(crate) const PRUNE_SLACK: Real = 1e-9;
+
 /// The box that contains nothing: its distance to anything is infinite.
 const EMPTY: WorldAabb = WorldAabb {
     mins: Vec3::new(Real::INFINITY, Real::INFINITY, Real::INFINITY),
@@ -323,7 +331,7 @@ impl BoxTree {
         let (mut node, mut levels, mut first) = (0usize, self.leaves.trailing_zeros() + 1, 0usize);
         let mut bound = lower_bound(0);
         loop {
-            if bound < best {
+            if bound < best + PRUNE_SLACK {
                 if levels == 1 {
                     let start = first * BUCKET;
                     if start < self.count {
@@ -339,7 +347,7 @@ impl BoxTree {
                         ((r, fr, br), (l, fl, bl))
                     };
                     levels -= 1;
-                    if bf < best {
+                    if bf < best + PRUNE_SLACK {
                         stack[depth] = (far, levels, ff, bf);
                         depth += 1;
                     }

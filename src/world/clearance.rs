@@ -57,6 +57,7 @@ use smallvec::SmallVec;
 use crate::kinematics::ElbowCircle;
 use crate::math::{Real, Vec3};
 use crate::robot::ArmModel;
+use crate::world::bvh::PRUNE_SLACK;
 use crate::world::scene::{Prepared, Scene, WorldAabb, from_parry_vector, to_parry_vector};
 
 /// Squared length (m²) below which a segment is treated as a point, and a distance (m) below
@@ -394,10 +395,10 @@ pub fn min_clearance(
         let capsule = links.get(link);
         let link_box = capsule.aabb();
         for (obstacle, entry) in scene.entries().iter().enumerate() {
-            // The bound is widened by a nanometre: a pair's search reproduces the bound it came
-            // from only to rounding, and ties with it must be kept (the first minimal pair is
-            // the one reported).
-            let reach = bound + BOUND_SLACK;
+            // The bound is widened by the search slack: a pair's search reproduces the bound it
+            // came from only to rounding, and ties with it must be kept (the first minimal pair
+            // is the one reported).
+            let reach = bound + PRUNE_SLACK;
             // The boxes' distance bounds a pair's clearance from below only when they are
             // apart: boxes that meet hold pairs of any depth, which a negative bound (a
             // penetration found already) must still search.
@@ -428,9 +429,6 @@ pub fn min_clearance(
     }
     min
 }
-
-/// Slack (metres) added to a bound on the least clearance before searching below it.
-const BOUND_SLACK: Real = 1e-9;
 
 /// A sink that keeps no pairs.
 struct NoPairs;

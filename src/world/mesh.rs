@@ -24,7 +24,7 @@
 //! already found.
 
 use crate::math::{Real, Vec3};
-use crate::world::bvh::{BoxTree, OrientedBox, morton_order, segment_box_lower_bound};
+use crate::world::bvh::{BoxTree, OrientedBox, PRUNE_SLACK, morton_order, segment_box_lower_bound};
 use crate::world::scene::WorldAabb;
 
 /// Core-to-triangle distance (metres) at or below which a core segment is taken as touching
@@ -370,6 +370,9 @@ impl MeshTree {
             |i| self.oriented[i].lower_bound(a, b),
             |range, best| {
                 let mut improved = false;
+                // The prefilters below prune only beyond the best so far plus the search's
+                // slack, as the tree does: their bounds are rounded too.
+                let mut reach2 = (best2.sqrt() + PRUNE_SLACK).powi(2);
                 for k in range {
                     let tri = &self.triangles[k];
                     // Cheap bounds first: the distance to the triangle's plane when the
@@ -377,7 +380,7 @@ impl MeshTree {
                     // triangle's own box (tight beside it).
                     let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
                     let (da, db) = (n.dot(&(a - tri[0])), n.dot(&(b - tri[0])));
-                    if da * db > 0.0 && da.abs().min(db.abs()).powi(2) > best2 * n.norm_squared() {
+                    if da * db > 0.0 && da.abs().min(db.abs()).powi(2) > reach2 * n.norm_squared() {
                         continue;
                     }
                     let tri_box = WorldAabb {
@@ -385,12 +388,13 @@ impl MeshTree {
                         maxs: tri[0].sup(&tri[1]).sup(&tri[2]),
                     };
                     let bound = segment_box_lower_bound(a, b, &seg_box, &tri_box);
-                    if bound * bound > best2 {
+                    if bound * bound > reach2 {
                         continue;
                     }
                     let st = segment_triangle(a, b, tri);
                     if st.dist2 < best2 || (found.is_none() && st.dist2 <= best2) {
                         best2 = st.dist2;
+                        reach2 = (best2.sqrt() + PRUNE_SLACK).powi(2);
                         found = Some((k, st));
                         improved = true;
                     }
