@@ -462,19 +462,14 @@ fn compare_free_paths(arm: &ArmModel, families: &[(&str, Vec<Scenario>, Vec<Scen
     for (label, kept, drawn) in families {
         for (which, set) in [("family (b)", kept), ("first drawn, unfiltered", drawn)] {
             let shares: Vec<(Real, Real)> = set.iter().map(|s| unreachable_share(arm, s)).collect();
-            let mean_off = |i: usize| {
-                100.0
-                    * shares
-                        .iter()
-                        .map(|sh| if i == 0 { sh.0 } else { sh.1 })
-                        .sum::<Real>()
-                    / shares.len().max(1) as Real
+            let percent = |share: fn(&(Real, Real)) -> Real| {
+                100.0 * shares.iter().map(share).sum::<Real>() / shares.len().max(1) as Real
             };
             let leaving = shares.iter().filter(|sh| sh.0 > 0.0).count();
             let off = format!(
                 "{:.1} % / {:.1} % ({leaving} paths leave)",
-                mean_off(0),
-                mean_off(1)
+                percent(|sh| sh.0),
+                percent(|sh| sh.1)
             );
             for tracker in ["resolver", "first-order"] {
                 let mut fam = Family::default();

@@ -947,6 +947,15 @@ impl<'m> Resolver<'m> {
         if self.plane_drift.is_empty() {
             return None;
         }
+        Some(
+            self.predicted_plane_arcs(ctx, fraction)
+                .intersection(joints),
+        )
+    }
+
+    /// The elbow angles at the pose of `ctx` clear of the planes extrapolated `fraction` of
+    /// the swing-ahead horizon ahead (empty when they leave none).
+    fn predicted_plane_arcs(&mut self, ctx: &PoseContext, fraction: Real) -> ArcSet {
         self.planes_ahead.clear();
         for (p, (dn, dd)) in self.planes_base.iter().zip(&self.plane_drift) {
             // A predicted normal that degenerates (a plane turning over) is left out.
@@ -961,8 +970,8 @@ impl<'m> Resolver<'m> {
             &self.planes_ahead,
             self.settings.safety_distance,
         ) {
-            Ok(PlaneArcs::Arcs(set)) => Some(set.intersection(joints)),
-            _ => Some(ArcSet::empty()),
+            Ok(PlaneArcs::Arcs(set)) => set,
+            _ => ArcSet::empty(),
         }
     }
 
@@ -1012,24 +1021,7 @@ impl<'m> Resolver<'m> {
                 t += (0..7)
                     .map(|j| angle_diff(next[j], q[j]).abs() / v[j])
                     .fold(SWING_STEP / rate, Real::max);
-                let f = t / horizon;
-                self.planes_ahead.clear();
-                for (p, (dn, dd)) in self.planes_base.iter().zip(&self.plane_drift) {
-                    if let Ok(pl) = Plane::new(p.normal() + dn * f, p.offset() + dd * f) {
-                        self.planes_ahead.push(pl);
-                    }
-                }
-                let clear = match plane_safe_arcs(
-                    model,
-                    &ctx.circle,
-                    ctx.tool,
-                    &self.planes_ahead,
-                    self.settings.safety_distance,
-                ) {
-                    Ok(PlaneArcs::Arcs(set)) => set.contains(a),
-                    _ => false,
-                };
-                if !clear {
+                if !self.predicted_plane_arcs(ctx, t / horizon).contains(a) {
                     *slot = Some(t);
                     break;
                 }

@@ -9,6 +9,7 @@
 //! Every change (add, replace, remove, clear) bumps [`Scene::version`], so a caller can cache
 //! results keyed on it.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use parry3d_f64::math::{Pose as PPose, Rotation as PRotation, Vector as PVector};
@@ -494,6 +495,25 @@ fn to_world(pose: &Pose, v: &Vec3) -> Vec3 {
     pose.rotation * v + pose.translation.vector
 }
 
+/// `points` (shape frame) in the world frame: the points themselves when `pose` is the
+/// identity, as a sensor's points (after the sensor pipeline's own transforms) or a cell's CAD
+/// export often are, so that a large cloud or mesh is not copied for nothing.
+fn in_world<'a>(pose: &Pose, points: &'a [Vec3]) -> Cow<'a, [Vec3]> {
+    if *pose == Pose::identity() {
+        Cow::Borrowed(points)
+    } else {
+        Cow::Owned(points.iter().map(|v| to_world(pose, v)).collect())
+    }
+}
+
+/// Whether every coordinate is finite, in one pass without early exit (it vectorises; the
+/// points of a cloud or mesh are almost always all finite).
+fn all_finite(points: &[Vec3]) -> bool {
+    points.iter().fold(true, |ok, v| {
+        ok & v.x.is_finite() & v.y.is_finite() & v.z.is_finite()
+    })
+}
+
 fn finite3(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -629,7 +649,7 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
             )
         }
         ObstacleShape::ConvexHull { points } => {
-            if !points.iter().all(finite3) {
+            if !all_finite(points) {
                 return Err(not_finite("hull point"));
             }
             let degenerate = || SceneError::DegenerateHull {
@@ -651,7 +671,7 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
                     triangles: indices.len(),
                 });
             }
-            if !vertices.iter().all(finite3) {
+            if !all_finite(vertices) {
                 return Err(not_finite("mesh vertex"));
             }
             for (triangle, tri) in indices.iter().enumerate() {
@@ -672,8 +692,7 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
                     reason: format!("{} triangles; at most 2^29 are supported", indices.len()),
                 });
             }
-            let world: Vec<Vec3> = vertices.iter().map(|v| to_world(pose, v)).collect();
-            let mesh = MeshTree::new(&world, indices);
+            let mesh = MeshTree::new(&in_world(pose, vertices), indices);
             let aabb = mesh.aabb();
             (Prepared::Mesh(mesh), aabb)
         }
@@ -682,30 +701,10 @@ fn prepare(obstacle: Obstacle) -> Result<Entry, SceneError> {
             if points.is_empty() {
                 return Err(SceneError::EmptyCloud { name: name() });
             }
-            // Checked and moved to the world frame in one pass over the points; a sensor's
-            // points often come in the world frame already (identity pose), and then the tree
-            // reads them where they are.
-            let mut finite = true;
-            let mut check =
-                |v: &Vec3| finite &= v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
-            let moved: Vec<Vec3>;
-            let world: &[Vec3] = if *pose == Pose::identity() {
-                points.iter().for_each(&mut check);
-                points
-            } else {
-                moved = points
-                    .iter()
-                    .map(|v| {
-                        check(v);
-                        to_world(pose, v)
-                    })
-                    .collect();
-                &moved
-            };
-            if !finite {
+            if !all_finite(points) {
                 return Err(not_finite("cloud point"));
             }
-            let cloud = CloudTree::new(world, *radius);
+            let cloud = CloudTree::new(&in_world(pose, points), *radius);
             let aabb = cloud.aabb();
             (Prepared::Cloud(cloud), aabb)
         }
