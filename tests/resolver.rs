@@ -169,10 +169,21 @@ fn check_rates(
             return Err(format!("joint {}: |Δq| = {dq} > {}", j + 1, v[j] * dt));
         }
     }
-    if Branch::of(&q) != Branch::of(prev_q) {
+    if !keeps_branch(model, prev_q, &q, dt) {
         return Err("the branch flipped".into());
     }
     Ok(())
+}
+
+/// Whether `q` is on `prev`'s branch, or turned the sign of q2 or q6 (DH) only where that
+/// joint was within one period of its speed limit from 0: the continuous crossing of the
+/// shoulder's or the wrist's singular set, the one change of branch a session may make (the
+/// speed check above makes it continuous).
+fn keeps_branch(model: &ArmModel, prev: &JointVector, q: &JointVector, dt: Real) -> bool {
+    let v = model.velocity_limits();
+    [1, 3, 5]
+        .iter()
+        .all(|&j| (q[j] < 0.0) == (prev[j] < 0.0) || (j != 3 && prev[j].abs() <= v[j] * dt))
 }
 
 /// Test 1. Over hundreds (or, with ELBOWROOM_TEST_SCENES, thousands) of random scenes (preset, reachable pose, world), nothing labelled
@@ -312,7 +323,6 @@ fn run_session(
     resolver.seed(q_start, w0.version());
     let mut prev_q = *q_start;
     let mut prev_alpha = elbow_angle(model, q_start);
-    let mut branch = Branch::of(q_start);
     let (mut ok, mut max_da) = (0, 0.0_f64);
     for (k, pose) in poses.iter().enumerate() {
         let world = world_at(k);
@@ -326,10 +336,9 @@ fn run_session(
                     .map_err(|e| format!("step {k}: {e}"))?;
                 let q = sol.q.unwrap();
                 let a = sol.alpha.unwrap();
-                if Branch::of(&q) != branch {
+                if !keeps_branch(model, &prev_q, &q, DT) {
                     return Err(format!("step {k}: branch flipped"));
                 }
-                branch = Branch::of(&q);
                 max_da = max_da.max(angle_diff(a, prev_alpha).abs());
                 prev_q = q;
                 prev_alpha = a;
@@ -1301,25 +1310,32 @@ fn holding_a_pose_the_elbow_turns_the_wrist_away_from_its_singular_set() {
 }
 
 /// Settings out of their range are refused when the resolver is made, naming the field; the
-/// singular margin accepts 0 (off) and refuses negative and non-finite scales.
+/// singular margin and the first-order candidate accept 0 (off) and refuse negative and
+/// non-finite values.
 #[test]
 fn out_of_range_settings_are_refused_by_name() {
     let model = preset("iiwa14").unwrap();
-    for bad in [-0.5, Real::NAN, Real::INFINITY] {
-        let settings = ResolverSettings {
-            singular_margin_scale: bad,
-            ..ResolverSettings::default()
-        };
-        match Resolver::new(&model, settings) {
-            Err(elbowroom::redundancy::ResolveError::Setting { name, .. }) => {
-                assert_eq!(name, "singular_margin_scale", "{bad}")
+    type Set = fn(&mut ResolverSettings, Real);
+    let knobs: [(&str, Set); 2] = [
+        ("singular_margin_scale", |s, x| s.singular_margin_scale = x),
+        ("descent_rotation_weight", |s, x| {
+            s.descent_rotation_weight = x
+        }),
+    ];
+    for (knob, set) in knobs {
+        for bad in [-0.5, Real::NAN, Real::INFINITY] {
+            let mut settings = ResolverSettings::default();
+            set(&mut settings, bad);
+            match Resolver::new(&model, settings) {
+                Err(elbowroom::redundancy::ResolveError::Setting { name, .. }) => {
+                    assert_eq!(name, knob, "{bad}")
+                }
+                other => panic!("{knob} = {bad}: {:?}", other.err()),
             }
-            other => panic!("{bad}: {:?}", other.err()),
         }
+        // 0 turns the term off.
+        let mut off = ResolverSettings::default();
+        set(&mut off, 0.0);
+        assert!(Resolver::new(&model, off).is_ok(), "{knob} = 0");
     }
-    let off = ResolverSettings {
-        singular_margin_scale: 0.0,
-        ..ResolverSettings::default()
-    };
-    assert!(Resolver::new(&model, off).is_ok());
 }

@@ -2,7 +2,8 @@
 //! that moves the arm is exact (FK of the commanded configuration is the reported pose, by the
 //! tests' own DH product), safe and within every limit over its dt; a tracking reply never
 //! increases the distance to a target that stands still, and lies on the geodesic from the
-//! current flange pose to the target unless it moved along a joint-space line; a held target
+//! current flange pose to the target unless it moved along a joint-space line (or, while the
+//! target moves, took the first-order step, which never increases the tracking distance); a held target
 //! is reached again; and each refusal is classified exactly, checked against dense scans with
 //! the independent geometry.
 
@@ -12,7 +13,7 @@ use crate::util::{Rng, TOL, check_safe, random_q, test_arms, walls};
 use elbowroom::kinematics::{Branch, IkTarget, elbow_angle, forward_kinematics};
 use elbowroom::math::{JointVector, PI, Pose, Real, Vec3, angle_diff};
 use elbowroom::redundancy::{
-    Binding, Command, Outcome, Resolver, ResolverSettings, Solution, TrackingPath,
+    Binding, Command, Outcome, Resolver, ResolverSettings, Solution, TRACK_LENGTH, TrackingPath,
 };
 use elbowroom::robot::{ArmModel, preset};
 use elbowroom::world::{Obstacle, ObstacleShape, World};
@@ -127,13 +128,16 @@ fn check_reply(
         }
     }
     // Same branch: the signs of q2, q4, q6 kept, except that a singular zero (the stretched
-    // arm at the edge of reach, say) may carry either sign.
+    // arm at the edge of reach, say) may carry either sign, and q2 or q6 may turn its sign
+    // where it was within one period of its speed limit from 0 (the shoulder's or the wrist's
+    // singular set crossed; continuous by the speed check above).
     for j in [1, 3, 5] {
-        if q[j].signum() != prev[j].signum() && q[j].abs().min(prev[j].abs()) > 1e-6 {
+        let crossing = j != 3 && prev[j].abs() <= v[j] * dt;
+        if q[j].signum() != prev[j].signum() && q[j].abs().min(prev[j].abs()) > 1e-6 && !crossing {
             return Err(format!("{name}: the branch flipped (joint {})", j + 1));
         }
     }
-    if sol.branch != Some(Branch::of(prev)) && [1, 3, 5].iter().all(|&j| prev[j].abs() > 1e-6) {
+    if sol.branch != Some(Branch::of(&q)) && [1, 3, 5].iter().all(|&j| q[j].abs() > 1e-6) {
         return Err(format!("{name}: reported branch {:?}", sol.branch));
     }
     if sol.diagnostics.joint_margins.iter().any(|m| m.is_nan()) {
@@ -155,6 +159,16 @@ fn check_reply(
         }
         let from = independent_flange(model, prev);
         let (d0, r0) = distance(&from, &goal);
+        if sol.diagnostics.tracking_path == Some(TrackingPath::FirstOrder) {
+            // Off the geodesic by design, and only while the target moves: one error may grow,
+            // the tracking distance may not.
+            if dp + TRACK_LENGTH * dr > d0 + TRACK_LENGTH * r0 + TOL {
+                return Err(format!(
+                    "first-order tracking moved away: {d0} m, {r0} rad → {dp} m, {dr} rad"
+                ));
+            }
+            return Ok(());
+        }
         if dp > d0 + TOL || dr > r0 + TOL {
             return Err(format!(
                 "tracking moved away: {d0} → {dp} m, {r0} → {dr} rad"
@@ -262,6 +276,7 @@ fn every_moving_reply_is_exact_safe_and_within_every_limit() {
     let mut rng = Rng::new(0x7AC_0001);
     let mut failures = Vec::new();
     let (mut tracking, mut ok, mut held, mut total) = (0, 0, 0, 0);
+    let mut first_order = 0;
     let mut holds = std::collections::BTreeMap::new();
     for case in 0..16 {
         let model = &arms[case % arms.len()];
@@ -282,7 +297,12 @@ fn every_moving_reply_is_exact_safe_and_within_every_limit() {
             total += 1;
             match sol.outcome {
                 Outcome::Ok => ok += 1,
-                Outcome::Tracking => tracking += 1,
+                Outcome::Tracking => {
+                    tracking += 1;
+                    if sol.diagnostics.tracking_path == Some(TrackingPath::FirstOrder) {
+                        first_order += 1;
+                    }
+                }
                 _ => {
                     held += 1;
                     *holds
@@ -297,9 +317,16 @@ fn every_moving_reply_is_exact_safe_and_within_every_limit() {
             prev = sol.q.expect("seeded sessions always have a configuration");
         }
     }
-    eprintln!("{total} steps: {ok} ok, {tracking} tracking, {held} held: {holds:?}");
+    eprintln!(
+        "{total} steps: {ok} ok, {tracking} tracking ({first_order} first-order), {held} held: \
+         {holds:?}"
+    );
     assert!(failures.is_empty(), "{failures:#?}");
     assert!(tracking * 20 >= total && ok * 4 >= total, "not a real mix");
+    assert!(
+        first_order * 10 >= tracking,
+        "the first-order step was hardly taken"
+    );
 }
 
 /// Contract 2. A target that jumps and then stands still (0.3 rad in every joint, or 3 cm at
@@ -357,6 +384,11 @@ fn a_standing_target_is_reached_without_ever_moving_away() {
             let sol = r.step(&world, &Command::new(target, DT)).unwrap();
             check_reply(&model, &world, &settings, &prev, &target, DT, &sol)
                 .unwrap_or_else(|e| panic!("case {case} step {k}: {e}"));
+            assert_ne!(
+                sol.diagnostics.tracking_path,
+                Some(TrackingPath::FirstOrder),
+                "case {case} step {k}: a first-order step toward a target that stands still"
+            );
             let q = sol.q.unwrap();
             let err = distance(&independent_flange(&model, &q), &goal);
             assert!(
@@ -393,6 +425,87 @@ fn a_standing_target_is_reached_without_ever_moving_away() {
     }
     eprintln!("{cases} targets, slowest catch-up: {worst_steps} steps of {DT} s");
     assert!(cases >= 12, "only {cases} reachable targets");
+}
+
+/// A session parked on the shoulder's singular set (q2 = −5·10⁻⁶ rad, where a recovery-bench
+/// session on its way back into reach once stopped for good: re-solving its own pose at any
+/// nearby elbow angle turned joint 1 past its speed limit, so every step held) still reaches
+/// a target that stands still: the joints move off the set along the joint-space line, and
+/// the step after crosses to whichever branch the motion continues on. Every reply is checked
+/// and none moves away from the target.
+#[test]
+fn a_session_on_the_shoulder_singular_set_moves_off_it_and_reaches_the_target() {
+    let model = preset("iiwa14").unwrap();
+    let settings = ResolverSettings::default();
+    let world = World::new();
+    let q0 = JointVector::from_column_slice(&[
+        -0.9855057263424989,
+        -5.375573521408668e-6,
+        1.383685598275968,
+        -0.7198360810458397,
+        0.13720165507258253,
+        0.6969553526105988,
+        -1.3447452159531017,
+    ]);
+    let target = Pose::from_parts(
+        Translation3::new(0.3617707499533167, 0.16436650048397494, 1.125055646576634),
+        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+            0.6943696200199022,
+            -0.5071145022701377,
+            0.42724560679472007,
+            -0.27954767724904966,
+        )),
+    );
+    let mut r = Resolver::new(&model, settings.clone()).unwrap();
+    r.seed(&q0, world.version());
+    let goal = split(&target.to_homogeneous());
+    let mut prev = q0;
+    let mut last = distance(&independent_flange(&model, &q0), &goal);
+    let mut reached = None;
+    for k in 1..=2000 {
+        let sol = r.step(&world, &Command::new(target, DT)).unwrap();
+        check_reply(&model, &world, &settings, &prev, &target, DT, &sol)
+            .unwrap_or_else(|e| panic!("step {k}: {e}"));
+        assert!(
+            matches!(sol.outcome, Outcome::Ok | Outcome::Tracking),
+            "step {k}: held, {} by {:?}",
+            sol.outcome.name(),
+            sol.binding
+        );
+        let q = sol.q.unwrap();
+        let err = distance(&independent_flange(&model, &q), &goal);
+        assert!(
+            err.0 <= last.0 + TOL && err.1 <= last.1 + TOL,
+            "step {k}: error grew {last:?} → {err:?}"
+        );
+        if sol.outcome == Outcome::Ok {
+            reached = Some(k);
+            break;
+        }
+        (prev, last) = (q, err);
+    }
+    // The least time at full joint speed to a configuration of the target inside the limits,
+    // on the session's branch or across the shoulder's set (0.70 s and 0.45 s), with the
+    // recovery bench's allowance of 50 ms.
+    let at = reached.expect("never reached the target");
+    let t = IkTarget::new(&model, &target).unwrap();
+    let v = model.velocity_limits();
+    let least = [Branch::of(&q0), Branch::of(&q0).across(1)]
+        .into_iter()
+        .flat_map(|b| (0..720).map(move |k| (b, -PI + 2.0 * PI * k as Real / 720.0)))
+        .map(|(b, a)| t.solve_branch(&model, a, b).q)
+        .filter(|q| model.within_limits(q))
+        .map(|q| {
+            (0..7)
+                .map(|j| angle_diff(q[j], q0[j]).abs() / v[j])
+                .fold(0.0, Real::max)
+        })
+        .fold(Real::INFINITY, Real::min);
+    eprintln!("exact after {at} steps of {DT} s; the least possible {least:.3} s");
+    assert!(
+        at as Real * DT <= least + 0.05,
+        "exact only after {at} steps, {least} s possible"
+    );
 }
 
 /// The tracking search's bracket. After a geodesic tracking step the next one hunts its

@@ -67,6 +67,17 @@ impl Branch {
         Branch::from_signs(q[1], q[3], q[5])
     }
 
+    /// This branch with the sign of DH joint `joint` (1, 3 or 5: q2, q4 or q6) turned; any
+    /// other joint leaves it as it is.
+    pub fn across(self, joint: usize) -> Branch {
+        match joint {
+            1 => Branch(self.0 ^ 4),
+            3 => Branch(self.0 ^ 2),
+            5 => Branch(self.0 ^ 1),
+            _ => self,
+        }
+    }
+
     /// The integer 0..7.
     pub fn index(self) -> u8 {
         self.0

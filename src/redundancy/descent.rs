@@ -3,10 +3,9 @@
 //!
 //! This is the classic tracker's step, knowing no IK branch and no elbow angle: the joints go
 //! wherever the weighted least-squares step takes them. The recovery bench runs it as the
-//! reference the online resolver is compared with on the same targets within the same limits.
-//! (Offered to the resolver as one more tracking candidate it was measured to change neither
-//! its lag nor its recovery while costing about 10 µs per tracking step, so the resolver does
-//! not use it.)
+//! reference the online resolver is compared with on the same targets within the same limits,
+//! and the resolver offers it as one tracking candidate while the target moves, made exact on
+//! its branch (`ResolverSettings::descent_rotation_weight`).
 
 use crate::kinematics::{augmented_jacobian, forward_kinematics};
 use crate::math::{JointVector, Pose, Real};

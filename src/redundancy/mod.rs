@@ -30,5 +30,5 @@ pub use path::{
 pub use planes::{FixedPoint, Plane, PlaneArcs, PlaneError, Violation, plane_arc, plane_safe_arcs};
 pub use resolver::{
     Binding, Command, Diagnostics, MinClearance, Outcome, ResolveError, Resolver, ResolverSettings,
-    SessionState, Solution, TrackingPath, geodesic, pose_error,
+    SessionState, Solution, TRACK_LENGTH, TrackingPath, geodesic, pose_error,
 };

@@ -15,6 +15,7 @@ use nalgebra::{Translation3, UnitQuaternion};
 use crate::kinematics::{Branch, ElbowCircle, IkTarget, forward_kinematics};
 use crate::math::{JointVector, PI, Pose, Real, Vec3, angle_diff, wrap_angle};
 use crate::qp::{ElbowProblem, ElbowQp, LinearRow, QpError, QpSettings, QpStatus, SolverSettings};
+use crate::redundancy::descent::joint_step;
 use crate::redundancy::joint_limits::{
     JointBoundArcs, JointBounds, JointLimitSettings, joint_bound_arcs, joint_limit_arcs,
 };
@@ -62,9 +63,10 @@ const MAX_BRACKET_PROBES: u32 = 24;
 /// as no motion: the step holds.
 const MIN_ADVANCE: Real = 1e-7;
 
-/// Metres per radian in the distance that guesses a tracking step's first probe (a guess only:
-/// the probes decide).
-const TRACK_LENGTH: Real = 0.1;
+/// Metres per radian in the tracking distance, position error + `TRACK_LENGTH` × orientation
+/// error: the measure by which tracking candidates are compared (the one ending nearer the
+/// target is commanded) and from which a tracking step's first probe is guessed.
+pub const TRACK_LENGTH: Real = 0.1;
 
 /// The least elbow motion (radians) that counts as a move when no fraction of the geodesic is
 /// feasible and the elbow alone moves.
@@ -152,10 +154,21 @@ pub struct ResolverSettings {
     /// radians) that counts as mid-range in the margin epigraph, radians: `|q_j| / scale` joins
     /// the normalised position margins (same cap), so the QP keeps the elbow angle whose q2 and
     /// q6 stay away from 0, where following a turning flange needs joint rates no limit allows
-    /// (q1 and q3, or q5 and q7, turning against each other) and the session, which keeps its
-    /// branch, cannot cross. Left out while the world's planes move, so that nothing slows the
+    /// (q1 and q3, or q5 and q7, turning against each other). Left out while the world's planes move, so that nothing slows the
     /// swing-ahead ([`ResolverSettings::swing_horizon`]). 0 turns the term off. Default 2.
     pub singular_margin_scale: Real,
+    /// Weight of rotations in the first-order tracking candidate, metres per radian (≥ 0; 0
+    /// turns the candidate off): while the target moves and is within reach, a tracking step
+    /// also tries the damped least-squares joint step on the flange Jacobian that shrinks
+    /// `‖Δp‖² + (w·‖Δθ‖)²` most inside the joints' speed box, made exact on the session's
+    /// branch and checked like every other candidate ([`TrackingPath::FirstOrder`]), and
+    /// commands it when it ends nearer the target than the geodesic by the tracking distance
+    /// (position plus [`TRACK_LENGTH`] × rotation). Where one joint at its speed limit holds
+    /// the geodesic back (it shrinks both errors alike), this step trades some orientation for
+    /// position. Against a target that stands still or is out of reach it is not tried, so
+    /// there neither error ever grows. Default 0.3 m/rad (measured best of 0.1–0.5 by the
+    /// recovery bench).
+    pub descent_rotation_weight: Real,
     /// Swing-ahead horizon, seconds (≥ 0; 0 turns it off): when the world's planes move
     /// between two commands, each is extrapolated at its last velocity (normal and offset
     /// alike, measured over the last dt) this far ahead, and the elbow is kept inside the
@@ -199,6 +212,7 @@ impl Default for ResolverSettings {
             speed_margin_weight: 1.0,
             speed_lookahead: 4.0,
             singular_margin_scale: 2.0,
+            descent_rotation_weight: 0.3,
             swing_horizon: 0.3,
         }
     }
@@ -325,6 +339,12 @@ impl ResolverSettings {
             self.singular_margin_scale,
             self.singular_margin_scale >= 0.0,
             "must be ≥ 0",
+        )?;
+        check(
+            "descent_rotation_weight",
+            self.descent_rotation_weight,
+            self.descent_rotation_weight >= 0.0,
+            "must be ≥ 0 m/rad",
         )?;
         check(
             "swing_horizon",
@@ -484,6 +504,10 @@ pub enum TrackingPath {
     /// configuration, or with the elbow on the wrong side of a joint limit), and only when
     /// neither error grows.
     JointLine,
+    /// The first-order (damped least-squares) joint step made exact on the branch, while the
+    /// target moves ([`ResolverSettings::descent_rotation_weight`]): the tracking distance
+    /// shrinks more than along the geodesic, though one of the two errors may grow.
+    FirstOrder,
 }
 
 /// What stopped a step from reaching its target exactly: the constraint that was binding.
@@ -608,6 +632,8 @@ struct Mode {
     exact: bool,
     /// Refuse a pose whose elbow circle is smaller than [`TRACK_MIN_RADIUS`] (tracking trials).
     keep_bent: bool,
+    /// Fill the diagnostics of a commanded step (the position-limit and safe arcs).
+    report: bool,
 }
 
 /// The final choice at a pose, failures named cheaply.
@@ -615,24 +641,35 @@ const SOLVE: Mode = Mode {
     qp: true,
     exact: false,
     keep_bent: false,
+    report: true,
 };
 /// A tracking trial.
 const PROBE: Mode = Mode {
     qp: false,
     exact: false,
     keep_bent: true,
+    report: false,
 };
 /// Whether where the arm is can be moved from.
 const START: Mode = Mode {
     qp: false,
     exact: false,
     keep_bent: false,
+    report: false,
+};
+/// The diagnostics of a step whose configuration was chosen elsewhere (the first-order step).
+const REPORT: Mode = Mode {
+    qp: false,
+    exact: false,
+    keep_bent: false,
+    report: true,
 };
 /// A refusal's exact outcome.
 const EXACT: Mode = Mode {
     qp: true,
     exact: true,
     keep_bent: false,
+    report: true,
 };
 
 /// Why a pose has no configuration this step.
@@ -654,10 +691,25 @@ struct PoseContext {
     dt: Real,
 }
 
+/// A tracking step off the geodesic, before its full evaluation ([`Resolver::off_geodesic`]).
+struct OffGeodesic {
+    /// The exact, checked configuration the step found.
+    found: Found,
+    /// The flange pose it reaches (base frame).
+    pose: Pose,
+    /// The continuity angle at that pose, radians.
+    alpha_c: Real,
+    path: TrackingPath,
+    /// What stopped the geodesic, and the fraction of it refused.
+    binding: Binding,
+    binding_fraction: Real,
+    probes: u32,
+}
+
 /// A session's continuity state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SessionState {
-    /// The branch kept across steps.
+    /// The branch kept across steps (turned only where q2 or q6 crosses its singular set).
     pub branch: Branch,
     /// The last elbow angle, radians.
     pub alpha: Real,
@@ -711,7 +763,7 @@ pub struct Resolver<'m> {
     brackets: [Option<(u64, Real)>; 2],
     /// The end of the joint-space tracking line: for which target and world version, and the
     /// configuration (DH angles), `None` inside when the target had no safe one.
-    line_goal: Option<(Pose, u64, Option<JointVector>)>,
+    line_goal: Option<(Pose, u64, Branch, Option<JointVector>)>,
     /// The smallest elbow-circle radius a tracking trial accepts this step, metres: the
     /// [`TRACK_MIN_RADIUS`] floor, or the target's own radius when that is smaller.
     bent_floor: Real,
@@ -1150,9 +1202,8 @@ impl<'m> Resolver<'m> {
         self.dq_lin = JointVector::from_fn(|j, _| angle_diff(q1[j], q2[j]) / (2.0 * FD_STEP));
         let (q, qp, qm) = (map.from_dh(&q0), map.from_dh(&q1), map.from_dh(&q2));
         self.margins.clear();
-        // The session keeps its branch, so the shoulder's and the wrist's singular sets
-        // (q2 = 0, q6 = 0 in DH) bound it like limits: near them a tracking flange needs joint
-        // rates no limit allows (q1 and q3, or q5 and q7, turning against each other). q4 is
+        // The shoulder's and the wrist's singular sets (q2 = 0, q6 = 0 in DH) bound a session
+        // like limits: near them a tracking flange needs joint rates no limit allows (q1 and q3, or q5 and q7, turning against each other). q4 is
         // left out: it follows the pose alone, and a row no α can move would flatten the
         // epigraph.
         // While planes move, the swing-ahead's way out is the one the race decided, run at
@@ -1438,7 +1489,7 @@ impl<'m> Resolver<'m> {
         // The position-limit arcs are needed for the diagnostics of a solved step and to
         // classify a failure; a tracking probe that succeeds skips them (its speed bounds lie
         // inside the position limits, so the feasible set is the same).
-        let mut safe: Option<ArcSet> = match (&start_joints, mode.qp) {
+        let mut safe: Option<ArcSet> = match (&start_joints, mode.report) {
             (Some(j), _) => Some(plane_set.intersection(j)),
             (None, true) => Some(plane_set.intersection(&position_arcs(&ArcSet::full()).allowed)),
             (None, false) => None,
@@ -1900,8 +1951,12 @@ impl<'m> Resolver<'m> {
     /// geodesic from the current flange pose to the target (position lerp, rotation slerp) for
     /// which the feasible set holds a clear configuration is found by bisection
     /// ([`ResolverSettings::tracking_iterations`] exact trials) and commanded as
-    /// [`Outcome::Tracking`]; only when no `s > 0` works is the last configuration held, with
-    /// the target's outcome. Either way [`Solution::binding`] names what stopped the step.
+    /// [`Outcome::Tracking`]; a joint-space line, the elbow alone or (while the target moves)
+    /// the first-order step may be commanded instead when it ends nearer ([`TrackingPath`]);
+    /// only when nothing moves is the last configuration held, with the target's outcome.
+    /// Either way [`Solution::binding`] names what stopped the step. Within one period of
+    /// joint speed of the shoulder's or the wrist's singular set, a step that misses the target
+    /// is also tried on the branch across it.
     ///
     /// # Errors
     /// [`ResolveError::Request`] for a non-finite pose, `dt ≤ 0`, a non-finite preferred
@@ -1942,6 +1997,7 @@ impl<'m> Resolver<'m> {
         self.steps += 1;
         self.map_planes(world, dt);
         let h = self.settings.speed_lookahead;
+        let prev_target = self.last_target;
         self.ahead = match self.last_target.replace(base_from_flange) {
             Some(prev) if h > 0.0 && self.settings.speed_margin_weight > 0.0 => {
                 IkTarget::new(self.model, &geodesic(&prev, &base_from_flange, 1.0 + h)).ok()
@@ -1949,6 +2005,59 @@ impl<'m> Resolver<'m> {
             _ => None,
         };
         let chose_start = self.state.is_none();
+        let before = self.state;
+        let first = self.track(world, command, chose_start, prev_target)?;
+        // At a shoulder or wrist singular set (q2 or q6 = 0) the arm's motion continues on the
+        // branch with that joint's sign turned: the same configuration belongs to both, and
+        // the one it is on may offer no continuous way on (its joint 1 or 5 would have to turn
+        // half a revolution). When this step did not reach the target and such a set is
+        // within one step of joint speed, the other branch is tried too and whichever ends
+        // nearer the target (the tracking distance) is commanded.
+        let Some(state) = before.filter(|_| first.outcome != Outcome::Ok) else {
+            return Ok(first);
+        };
+        let v = self.model.velocity_limits();
+        let mut best = first;
+        let mut best_state = self.state;
+        for joint in [1, 5] {
+            if state.q[joint].abs() > v[joint] * dt {
+                continue;
+            }
+            self.state = Some(SessionState {
+                branch: state.branch.across(joint),
+                ..state
+            });
+            let other = self.track(world, command, chose_start, prev_target)?;
+            let moved = matches!(other.outcome, Outcome::Ok | Outcome::Tracking);
+            let nearer = other.position_error + TRACK_LENGTH * other.orientation_error
+                < best.position_error + TRACK_LENGTH * best.orientation_error - MIN_ADVANCE;
+            if moved && (other.outcome == Outcome::Ok || nearer) {
+                best = other;
+                best_state = self.state;
+                if best.outcome == Outcome::Ok {
+                    break;
+                }
+            }
+        }
+        self.state = best_state;
+        Ok(best)
+    }
+
+    /// [`Resolver::step`] from the session state as it is (its branch included), once the
+    /// command is validated and the planes are mapped.
+    fn track(
+        &mut self,
+        world: &World,
+        command: &Command,
+        chose_start: bool,
+        prev_target: Option<Pose>,
+    ) -> Result<Solution, ResolveError> {
+        let Command {
+            base_from_flange,
+            dt,
+            preferred_alpha,
+            ..
+        } = *command;
         let mut diag = Diagnostics::seen(world.version());
         let samples = self.settings.fallback_samples;
         // Without a configuration to move from, a refusal is final: classify it exactly now.
@@ -2012,6 +2121,34 @@ impl<'m> Resolver<'m> {
             self.settings.tracking_samples,
             &mut scratch,
         )? {
+            // A speed limit binding with no motion asked for is the singular set's: at q2 or
+            // q6 near 0 the configuration's own pose re-solved at any nearby elbow angle
+            // turns joint 1 or 5 by up to half a revolution. The joints can still move
+            // continuously; the joint-space line, each of its configurations checked, does.
+            if matches!(f.binding, Binding::JointSpeed { .. })
+                && let Some((found, pose, alpha_c)) =
+                    self.joint_line(world, &base_from_flange, dt, &state)
+            {
+                let (p, r) = pose_error(&pose, &base_from_flange);
+                if dist - (p + TRACK_LENGTH * r) > MIN_ADVANCE
+                    && let Some(reply) = self.off_geodesic(
+                        world,
+                        command,
+                        OffGeodesic {
+                            found,
+                            pose,
+                            alpha_c,
+                            path: TrackingPath::JointLine,
+                            binding: f.binding,
+                            binding_fraction: 0.0,
+                            probes: 0,
+                        },
+                        chose_start,
+                    )?
+                {
+                    return Ok(reply);
+                }
+            }
             let outcome = self.exact_outcome(world, command, &mut diag)?;
             diag.binding_fraction = Some(0.0);
             return Ok(self.hold(
@@ -2038,8 +2175,34 @@ impl<'m> Resolver<'m> {
             s = p * (1.0 - 0.5 * rel);
             p * rel
         });
+        // While the target moves, the first-order step competes: it trades one error for the
+        // other where the geodesic, shrinking both alike, is held back by one joint at its
+        // speed limit. It is made first; the geodesic is then probed where it would tie, and
+        // searched on only if it can do better. Against a target out of reach, or one that
+        // stands still, it is not tried, so there neither error ever grows.
+        let moving = prev_target.is_some_and(|p| p != base_from_flange);
+        let descent = if moving
+            && self.settings.descent_rotation_weight > 0.0
+            && !matches!(failure.binding, Binding::Reach)
+        {
+            self.descent_candidate(world, &base_from_flange, dt, &state)
+                .map(|(found, pose, alpha_c)| {
+                    let (p, r) = pose_error(&pose, &base_from_flange);
+                    (dist - (p + TRACK_LENGTH * r), found, pose, alpha_c)
+                })
+                .filter(|(advance, ..)| *advance > MIN_ADVANCE)
+        } else {
+            None
+        };
+        if let Some((advance, ..)) = &descent {
+            s = (advance / dist).min(1.0);
+            hunt = None;
+        }
         let mut probes = 0;
         for _ in 0..self.settings.tracking_iterations + MAX_BRACKET_PROBES {
+            if descent.is_some() && probes == 1 && best.is_none() {
+                break;
+            }
             probes += 1;
             let pose = geodesic(&start, &base_from_flange, s);
             let mut scratch = Diagnostics::default();
@@ -2101,50 +2264,55 @@ impl<'m> Resolver<'m> {
                 0.5 * (lo + hi)
             };
         }
+        let geodesic_advance = best.as_ref().map(|(s, _)| s * dist);
+        if let Some((advance, found, pose, alpha_c)) = descent
+            && geodesic_advance.is_none_or(|g| advance > g)
+            && let Some(reply) = self.off_geodesic(
+                world,
+                command,
+                OffGeodesic {
+                    found,
+                    pose,
+                    alpha_c,
+                    path: TrackingPath::FirstOrder,
+                    binding,
+                    binding_fraction: hi,
+                    probes,
+                },
+                chose_start,
+            )?
+        {
+            // Where the first-order step ends is the next step's first guess.
+            self.advance = Some(advance);
+            return Ok(reply);
+        }
         // Where the geodesic cannot move, or only creeps (a singular configuration ahead, the
         // elbow on the wrong side of a joint limit), the joint-space line toward an exact IK
         // solution of the target competes: whichever shrinks the distance more is commanded.
-        let geodesic_advance = best.as_ref().map(|(s, _)| s * dist);
         if geodesic_advance.is_none_or(|a| a < CREEP)
             && let Some((found, pose, alpha_c)) =
                 self.joint_line(world, &base_from_flange, dt, &state)
         {
             let (p, r) = pose_error(&pose, &base_from_flange);
             let advance = dist - (p + TRACK_LENGTH * r);
-            if advance > MIN_ADVANCE && geodesic_advance.is_none_or(|g| advance > g) {
-                let mut ldiag = Diagnostics {
-                    continuity_angle: Some(alpha_c),
-                    ..Diagnostics::seen(world.version())
-                };
-                // The full evaluation at the line's pose: the diagnostics (safe arcs, joint
-                // arcs) of what is commanded, and the QP's angle there when it passes; else the
-                // line's own configuration, kept only inside the safe arcs it reports.
-                let found = match self.evaluate(
+            if advance > MIN_ADVANCE
+                && geodesic_advance.is_none_or(|g| advance > g)
+                && let Some(reply) = self.off_geodesic(
                     world,
-                    &pose,
-                    dt,
-                    preferred_alpha,
-                    SOLVE,
-                    samples,
-                    &mut ldiag,
-                )? {
-                    Ok(f) => Some(f),
-                    Err(_) => ldiag.safe_arcs.contains(found.alpha).then_some(found),
-                };
-                ldiag.binding_fraction = Some(hi);
-                ldiag.tracking_path = Some(TrackingPath::JointLine);
-                ldiag.tracking_probes = probes;
-                if let Some(found) = found {
-                    return Ok(self.commit(
-                        Outcome::Tracking,
+                    command,
+                    OffGeodesic {
                         found,
-                        &pose,
-                        &base_from_flange,
-                        Some(binding),
-                        chose_start,
-                        ldiag,
-                    ));
-                }
+                        pose,
+                        alpha_c,
+                        path: TrackingPath::JointLine,
+                        binding,
+                        binding_fraction: hi,
+                        probes,
+                    },
+                    chose_start,
+                )?
+            {
+                return Ok(reply);
             }
         }
         if best.is_none() {
@@ -2234,15 +2402,22 @@ impl<'m> Resolver<'m> {
     /// angles on the session's branch (planes ∩ joint limits, sampled, each IK solution
     /// checked for its limits and exact clearance), the one the joints reach soonest from `q`
     /// at full speed. Cached per target and world version.
-    fn line_goal(&mut self, world: &World, target: &Pose, q: &JointVector) -> Option<JointVector> {
-        if let Some((t, v, goal)) = &self.line_goal
+    fn line_goal(
+        &mut self,
+        world: &World,
+        target: &Pose,
+        q: &JointVector,
+        branch: Branch,
+    ) -> Option<JointVector> {
+        if let Some((t, v, b, goal)) = &self.line_goal
             && t == target
             && *v == world.version()
+            && *b == branch
         {
             return *goal;
         }
-        let goal = self.find_line_goal(world, target, q);
-        self.line_goal = Some((*target, world.version(), goal));
+        let goal = self.find_line_goal(world, target, q, branch);
+        self.line_goal = Some((*target, world.version(), branch, goal));
         goal
     }
 
@@ -2251,6 +2426,7 @@ impl<'m> Resolver<'m> {
         world: &World,
         target: &Pose,
         q: &JointVector,
+        branch: Branch,
     ) -> Option<JointVector> {
         let model = self.model;
         let ik = IkTarget::new(model, target).ok()?;
@@ -2264,7 +2440,6 @@ impl<'m> Resolver<'m> {
         ) else {
             return None;
         };
-        let branch = Branch::of(q);
         let joints = joint_limit_arcs(model, &ik, branch, &self.settings.joint_limits).ok()?;
         let safe = planes.intersection(&joints);
         if safe.is_empty() {
@@ -2317,7 +2492,7 @@ impl<'m> Resolver<'m> {
         state: &SessionState,
     ) -> Option<(Found, Pose, Real)> {
         let model = self.model;
-        let goal = self.line_goal(world, target, &state.q)?;
+        let goal = self.line_goal(world, target, &state.q, state.branch)?;
         let v = model.velocity_limits();
         let dq = goal - state.q;
         let full = (0..7)
@@ -2332,7 +2507,6 @@ impl<'m> Resolver<'m> {
             .fold(1.0, Real::min);
         let start = forward_kinematics(model, &state.q);
         let (p0, r0) = pose_error(&start, target);
-        let rate = self.settings.alpha_rate * dt;
         for f in LINE_FRACTIONS {
             let q_line = state.q + dq * (full * f);
             // The pose commanded takes the line's position and rotation each only where it
@@ -2354,49 +2528,133 @@ impl<'m> Resolver<'m> {
                 continue;
             }
             let pose = Pose::from_parts(position, rotation);
-            let Ok(ik) = IkTarget::new(model, &pose) else {
-                continue;
-            };
-            let elbow = crate::kinematics::arm_points(model, &q_line).elbow;
-            let (Some(alpha), Some(alpha_c)) =
-                (ik.circle.angle_of(&elbow), ik.circle.angle_of(&state.elbow))
-            else {
-                continue;
-            };
             // Exactly what `commit` will report (errors recomputed from the pose itself).
             let (p2, r2) = pose_error(&pose, target);
             if p2 > p0 || r2 > r0 {
                 continue;
             }
-            if angle_diff(alpha, alpha_c).abs() > rate {
-                continue;
-            }
-            let tool = (pose * model.flange_from_tool()).translation.vector;
-            match plane_safe_arcs(
-                model,
-                &ik.circle,
-                tool,
-                &self.planes_base,
-                self.settings.safety_distance,
-            ) {
-                Ok(PlaneArcs::Arcs(set)) if set.contains_within(alpha, 0.0) => {}
-                _ => continue,
-            }
-            let ctx = PoseContext {
-                target: ik,
-                circle: ik.circle,
-                tool,
-                branch: state.branch,
-                alpha_c,
-                from: Some(state.q),
-                dt,
-            };
+            let elbow = crate::kinematics::arm_points(model, &q_line).elbow;
             // The configuration commanded is the IK solution at (pose, α), re-checked.
-            if let Some(found) = self.check(world, &ctx, alpha) {
+            if let Some((found, alpha_c)) = self.exact_on_branch(world, &pose, &elbow, dt, state) {
                 return Some((found, pose, alpha_c));
             }
         }
         None
+    }
+
+    /// The first-order tracking candidate: the damped least-squares joint step toward
+    /// `target` (rotations weighted [`ResolverSettings::descent_rotation_weight`]) inside the
+    /// joints' speed box and position limits, made exact: the pose its joints reach, solved on
+    /// the session's branch at its own elbow point, inside the α-rate window, clear of the
+    /// planes and obstacles and within every limit. Returns the configuration, that pose and
+    /// its continuity angle.
+    fn descent_candidate(
+        &mut self,
+        world: &World,
+        target: &Pose,
+        dt: Real,
+        state: &SessionState,
+    ) -> Option<(Found, Pose, Real)> {
+        let model = self.model;
+        let weight = self.settings.descent_rotation_weight;
+        // Just inside the speed limits, so that the exact re-solve's rounding never crosses one.
+        let dq = joint_step(model, &state.q, target, dt, weight, 1.0 - 1e-6);
+        let q1 = state.q + dq;
+        let pose = forward_kinematics(model, &q1);
+        let elbow = crate::kinematics::arm_points(model, &q1).elbow;
+        let (found, alpha_c) = self.exact_on_branch(world, &pose, &elbow, dt, state)?;
+        Some((found, pose, alpha_c))
+    }
+
+    /// The configuration that reaches `pose` exactly on the session's branch with the elbow at
+    /// the angle of `elbow` (base frame, metres) on its circle, when that angle is inside the
+    /// α-rate window of the continuity angle, clear of the planes and checked exactly
+    /// ([`Resolver::check`]: limits, speeds from the session's configuration, clearance).
+    /// Returns it with the continuity angle.
+    fn exact_on_branch(
+        &mut self,
+        world: &World,
+        pose: &Pose,
+        elbow: &Vec3,
+        dt: Real,
+        state: &SessionState,
+    ) -> Option<(Found, Real)> {
+        let model = self.model;
+        let ik = IkTarget::new(model, pose).ok()?;
+        let alpha = ik.circle.angle_of(elbow)?;
+        let alpha_c = ik.circle.angle_of(&state.elbow)?;
+        if angle_diff(alpha, alpha_c).abs() > self.settings.alpha_rate * dt {
+            return None;
+        }
+        let tool = (pose * model.flange_from_tool()).translation.vector;
+        match plane_safe_arcs(
+            model,
+            &ik.circle,
+            tool,
+            &self.planes_base,
+            self.settings.safety_distance,
+        ) {
+            Ok(PlaneArcs::Arcs(set)) if set.contains_within(alpha, 0.0) => {}
+            _ => return None,
+        }
+        let ctx = PoseContext {
+            target: ik,
+            circle: ik.circle,
+            tool,
+            branch: state.branch,
+            alpha_c,
+            from: Some(state.q),
+            dt,
+        };
+        let found = self.check(world, &ctx, alpha)?;
+        Some((found, alpha_c))
+    }
+
+    /// Commits a tracking step that left the geodesic (joint line, first-order step) after
+    /// the full evaluation at the pose it reaches: the diagnostics (safe arcs, joint arcs) of
+    /// what is commanded, and for the joint line the QP's angle there when it passes; else
+    /// the step's own configuration, kept only inside the safe arcs it reports. `None` when
+    /// neither is.
+    fn off_geodesic(
+        &mut self,
+        world: &World,
+        command: &Command,
+        step: OffGeodesic,
+        chose_start: bool,
+    ) -> Result<Option<Solution>, ResolveError> {
+        let mut diag = Diagnostics {
+            continuity_angle: Some(step.alpha_c),
+            ..Diagnostics::seen(world.version())
+        };
+        // The first-order step's own elbow angle is the one its joint step chose: kept when
+        // inside the safe arcs (the evaluation then only fills the diagnostics, without QP).
+        let own_first = step.path == TrackingPath::FirstOrder;
+        let found = match self.evaluate(
+            world,
+            &step.pose,
+            command.dt,
+            command.preferred_alpha,
+            if own_first { REPORT } else { SOLVE },
+            self.settings.fallback_samples,
+            &mut diag,
+        )? {
+            _ if own_first && diag.safe_arcs.contains(step.found.alpha) => step.found,
+            Ok(f) => f,
+            Err(_) if diag.safe_arcs.contains(step.found.alpha) => step.found,
+            Err(_) => return Ok(None),
+        };
+        diag.binding_fraction = Some(step.binding_fraction);
+        diag.tracking_path = Some(step.path);
+        diag.tracking_probes = step.probes;
+        Ok(Some(self.commit(
+            Outcome::Tracking,
+            found,
+            &step.pose,
+            &command.base_from_flange,
+            Some(step.binding),
+            chose_start,
+            diag,
+        )))
     }
 
     /// The exact outcome of a refused target (the classification a tracking step skips),

@@ -191,6 +191,11 @@ pub fn settings(
                 o.singular_margin_scale,
                 &mut s.singular_margin_scale,
             ),
+            (
+                "options.descent_rotation_weight",
+                o.descent_rotation_weight,
+                &mut s.descent_rotation_weight,
+            ),
         ] {
             if let Some(x) = value {
                 if !(x.is_finite() && x >= 0.0) {
@@ -608,6 +613,7 @@ pub fn diagnostics_out(d: &Diagnostics) -> pb::Diagnostics {
             Some(TrackingPath::Geodesic) => "geodesic",
             Some(TrackingPath::ElbowOnly) => "elbow_only",
             Some(TrackingPath::JointLine) => "joint_line",
+            Some(TrackingPath::FirstOrder) => "first_order",
         }
         .to_owned(),
         tracking_probes: d.tracking_probes,
@@ -702,6 +708,7 @@ mod tests {
             speed_lookahead: Some(2.5),
             swing_horizon: Some(0.125),
             singular_margin_scale: Some(0.75),
+            descent_rotation_weight: Some(0.45),
         };
         let s = settings(&d, Some(&o)).unwrap();
         assert_eq!(
@@ -711,9 +718,10 @@ mod tests {
                 s.speed_margin_weight,
                 s.speed_lookahead,
                 s.swing_horizon,
-                s.singular_margin_scale
+                s.singular_margin_scale,
+                s.descent_rotation_weight
             ),
-            (0.031, 1.7, 0.25, 2.5, 0.125, 0.75)
+            (0.031, 1.7, 0.25, 2.5, 0.125, 0.75, 0.45)
         );
         let none = settings(&d, Some(&pb::ResolverOptions::default())).unwrap();
         assert_eq!(
