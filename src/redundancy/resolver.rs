@@ -2126,28 +2126,17 @@ impl<'m> Resolver<'m> {
             // turns joint 1 or 5 by up to half a revolution. The joints can still move
             // continuously; the joint-space line, each of its configurations checked, does.
             if matches!(f.binding, Binding::JointSpeed { .. })
-                && let Some((found, pose, alpha_c)) =
-                    self.joint_line(world, &base_from_flange, dt, &state)
+                && let Some(reply) = self.line_step(
+                    world,
+                    command,
+                    &state,
+                    dist,
+                    None,
+                    (f.binding, 0.0, 0),
+                    chose_start,
+                )?
             {
-                let (p, r) = pose_error(&pose, &base_from_flange);
-                if dist - (p + TRACK_LENGTH * r) > MIN_ADVANCE
-                    && let Some(reply) = self.off_geodesic(
-                        world,
-                        command,
-                        OffGeodesic {
-                            found,
-                            pose,
-                            alpha_c,
-                            path: TrackingPath::JointLine,
-                            binding: f.binding,
-                            binding_fraction: 0.0,
-                            probes: 0,
-                        },
-                        chose_start,
-                    )?
-                {
-                    return Ok(reply);
-                }
+                return Ok(reply);
             }
             let outcome = self.exact_outcome(world, command, &mut diag)?;
             diag.binding_fraction = Some(0.0);
@@ -2290,30 +2279,17 @@ impl<'m> Resolver<'m> {
         // elbow on the wrong side of a joint limit), the joint-space line toward an exact IK
         // solution of the target competes: whichever shrinks the distance more is commanded.
         if geodesic_advance.is_none_or(|a| a < CREEP)
-            && let Some((found, pose, alpha_c)) =
-                self.joint_line(world, &base_from_flange, dt, &state)
+            && let Some(reply) = self.line_step(
+                world,
+                command,
+                &state,
+                dist,
+                geodesic_advance,
+                (binding, hi, probes),
+                chose_start,
+            )?
         {
-            let (p, r) = pose_error(&pose, &base_from_flange);
-            let advance = dist - (p + TRACK_LENGTH * r);
-            if advance > MIN_ADVANCE
-                && geodesic_advance.is_none_or(|g| advance > g)
-                && let Some(reply) = self.off_geodesic(
-                    world,
-                    command,
-                    OffGeodesic {
-                        found,
-                        pose,
-                        alpha_c,
-                        path: TrackingPath::JointLine,
-                        binding,
-                        binding_fraction: hi,
-                        probes,
-                    },
-                    chose_start,
-                )?
-            {
-                return Ok(reply);
-            }
+            return Ok(reply);
         }
         if best.is_none() {
             // Nothing along the geodesic moves: the elbow alone may still (the pose stays, so
@@ -2608,6 +2584,48 @@ impl<'m> Resolver<'m> {
         };
         let found = self.check(world, &ctx, alpha)?;
         Some((found, alpha_c))
+    }
+
+    /// One step along the joint-space line ([`Resolver::joint_line`]) from `state`, committed
+    /// when it shrinks the tracking distance `dist` (metres) by more than [`MIN_ADVANCE`] and
+    /// more than `beat` (the geodesic's advance, when it moved). `stopped` is what stopped the
+    /// geodesic: the binding constraint, the fraction refused and the probes made.
+    #[allow(clippy::too_many_arguments)]
+    fn line_step(
+        &mut self,
+        world: &World,
+        command: &Command,
+        state: &SessionState,
+        dist: Real,
+        beat: Option<Real>,
+        stopped: (Binding, Real, u32),
+        chose_start: bool,
+    ) -> Result<Option<Solution>, ResolveError> {
+        let target = command.base_from_flange;
+        let Some((found, pose, alpha_c)) = self.joint_line(world, &target, command.dt, state)
+        else {
+            return Ok(None);
+        };
+        let (p, r) = pose_error(&pose, &target);
+        let advance = dist - (p + TRACK_LENGTH * r);
+        if advance <= MIN_ADVANCE || beat.is_some_and(|g| advance <= g) {
+            return Ok(None);
+        }
+        let (binding, binding_fraction, probes) = stopped;
+        self.off_geodesic(
+            world,
+            command,
+            OffGeodesic {
+                found,
+                pose,
+                alpha_c,
+                path: TrackingPath::JointLine,
+                binding,
+                binding_fraction,
+                probes,
+            },
+            chose_start,
+        )
     }
 
     /// Commits a tracking step that left the geodesic (joint line, first-order step) after
