@@ -508,6 +508,86 @@ fn a_session_on_the_shoulder_singular_set_moves_off_it_and_reaches_the_target() 
     );
 }
 
+/// Sessions seeded on the shoulder's or the wrist's singular set (q2 or q6 = ±10⁻⁷ rad, the
+/// elbow bent, random otherwise) are never stuck there: each reaches a target that stands
+/// still (FK of joints up to 0.3 rad away, in free space) exactly, every reply checked and
+/// none moving away. Not in the least time: near the set the geodesic is held back by joint 1
+/// or 7 at its speed limit; the largest excess over the least time at full joint speed (on
+/// either branch of that joint) is printed.
+#[test]
+fn sessions_seeded_on_a_singular_set_reach_a_standing_target() {
+    let mut rng = Rng::new(0x7AC_0009);
+    let settings = ResolverSettings::default();
+    let world = World::new();
+    let (mut cases, mut worst) = (0, 0.0 as Real);
+    for case in 0..48 {
+        let model = preset(["iiwa14", "iiwa7"][case % 2]).unwrap();
+        let joint = [1, 5][(case / 2) % 2];
+        let mut q0 = random_q(&model, &mut rng, 0.3);
+        q0[joint] = if case % 8 < 4 { 1e-7 } else { -1e-7 };
+        let mut q1 = q0;
+        for j in 0..7 {
+            q1[j] += rng.range(-0.3, 0.3);
+        }
+        // The elbow bent at both ends (the stretched arm is a singular set of its own), the
+        // other two joints of the branch away from 0 at the target.
+        let bent = |q: &JointVector| q[3].abs() >= 0.2;
+        let other = 6 - joint;
+        if !model.within_limits(&q0)
+            || !model.within_limits(&q1)
+            || !bent(&q0)
+            || !bent(&q1)
+            || q1[other].abs() < 0.2
+        {
+            continue;
+        }
+        let target = forward_kinematics(&model, &q1);
+        let t = IkTarget::new(&model, &target).unwrap();
+        let v = model.velocity_limits();
+        let least = [Branch::of(&q0), Branch::of(&q0).across(joint)]
+            .into_iter()
+            .flat_map(|b| (0..720).map(move |k| (b, -PI + 2.0 * PI * k as Real / 720.0)))
+            .map(|(b, a)| t.solve_branch(&model, a, b).q)
+            .filter(|q| model.within_limits(q))
+            .map(|q| {
+                (0..7)
+                    .map(|j| angle_diff(q[j], q0[j]).abs() / v[j])
+                    .fold(0.0, Real::max)
+            })
+            .fold(Real::INFINITY, Real::min);
+        cases += 1;
+        let mut r = Resolver::new(&model, settings.clone()).unwrap();
+        r.seed(&q0, world.version());
+        let goal = split(&target.to_homogeneous());
+        let mut prev = q0;
+        let mut last = distance(&independent_flange(&model, &q0), &goal);
+        let mut reached = None;
+        for k in 1..=3000 {
+            let sol = r.step(&world, &Command::new(target, DT)).unwrap();
+            check_reply(&model, &world, &settings, &prev, &target, DT, &sol)
+                .unwrap_or_else(|e| panic!("case {case} step {k}: {e}"));
+            let q = sol.q.unwrap();
+            let err = distance(&independent_flange(&model, &q), &goal);
+            assert!(
+                err.0 <= last.0 + TOL && err.1 <= last.1 + TOL,
+                "case {case} step {k}: error grew {last:?} → {err:?}"
+            );
+            if sol.outcome == Outcome::Ok {
+                reached = Some(k);
+                break;
+            }
+            (prev, last) = (q, err);
+        }
+        let at = reached
+            .unwrap_or_else(|| panic!("case {case}: never exact, q0 = {:?}", q0.as_slice()))
+            as Real
+            * DT;
+        worst = worst.max(at - least);
+    }
+    eprintln!("{cases} cases; the largest time over the least possible: {worst:.3} s");
+    assert!(cases >= 16, "only {cases} cases");
+}
+
 /// The tracking search's bracket. After a geodesic tracking step the next one hunts its
 /// bracket around the predicted end; either way the fraction commanded `s` (the geodesic
 /// shrinks the position error by `1 − s`) and the refused fraction just beyond it
