@@ -329,6 +329,86 @@ fn every_moving_reply_is_exact_safe_and_within_every_limit() {
     );
 }
 
+/// Runs a session seeded at `q0` toward `target`, which stands still, for at most `steps`
+/// periods, panicking with `name` on the first broken promise: every reply passes
+/// [`check_reply`], moves the arm (tracking or `ok`, never held), is no first-order step, and
+/// grows neither error (by the test's own FK); once `ok`, the next five replies stay `ok`.
+/// Returns the step of the first `ok` reply, `None` if there was none.
+fn run_to_standing_target(
+    model: &ArmModel,
+    world: &World,
+    settings: &ResolverSettings,
+    q0: &JointVector,
+    target: &Pose,
+    steps: usize,
+    name: &str,
+) -> Option<usize> {
+    let mut r = Resolver::new(model, settings.clone()).unwrap();
+    r.seed(q0, world.version());
+    let goal = split(&target.to_homogeneous());
+    let mut prev = *q0;
+    let mut last = distance(&independent_flange(model, q0), &goal);
+    let mut reached = None;
+    for k in 1..=steps {
+        let sol = r.step(world, &Command::new(*target, DT)).unwrap();
+        check_reply(model, world, settings, &prev, target, DT, &sol)
+            .unwrap_or_else(|e| panic!("{name} step {k}: {e}"));
+        assert_ne!(
+            sol.diagnostics.tracking_path,
+            Some(TrackingPath::FirstOrder),
+            "{name} step {k}: a first-order step toward a target that stands still"
+        );
+        assert!(
+            matches!(sol.outcome, Outcome::Ok | Outcome::Tracking),
+            "{name} step {k}: held by {:?} at s = {:?}, q0 = {:?}, target {target:?}",
+            sol.binding,
+            sol.diagnostics.binding_fraction,
+            q0.as_slice(),
+        );
+        let q = sol.q.unwrap();
+        let err = distance(&independent_flange(model, &q), &goal);
+        assert!(
+            err.0 <= last.0 + TOL && err.1 <= last.1 + TOL,
+            "{name} step {k} ({}): error grew {last:?} → {err:?}",
+            sol.outcome.name()
+        );
+        match reached {
+            Some(at) => {
+                assert_eq!(
+                    sol.outcome,
+                    Outcome::Ok,
+                    "{name}: left ok at {k} after {at}"
+                );
+                if k > at + 5 {
+                    break;
+                }
+            }
+            None if sol.outcome == Outcome::Ok => reached = Some(k),
+            None => {}
+        }
+        (prev, last) = (q, err);
+    }
+    reached
+}
+
+/// The least time (seconds) the joints need at full speed from `q0` to a configuration of
+/// `target` inside the position limits on one of `branches` (720 elbow angles each).
+fn least_time(model: &ArmModel, q0: &JointVector, target: &Pose, branches: &[Branch]) -> Real {
+    let t = IkTarget::new(model, target).unwrap();
+    let v = model.velocity_limits();
+    branches
+        .iter()
+        .flat_map(|&b| (0..720).map(move |k| (b, -PI + 2.0 * PI * k as Real / 720.0)))
+        .map(|(b, a)| t.solve_branch(model, a, b).q)
+        .filter(|q| model.within_limits(q))
+        .map(|q| {
+            (0..7)
+                .map(|j| angle_diff(q[j], q0[j]).abs() / v[j])
+                .fold(0.0, Real::max)
+        })
+        .fold(Real::INFINITY, Real::min)
+}
+
 /// Contract 2. A target that jumps and then stands still (0.3 rad in every joint, or 3 cm at
 /// the flange as a user measured) is reached exactly again in free space, every reply on
 /// the way is checked, and no reply increases the position or the orientation error.
@@ -374,52 +454,15 @@ fn a_standing_target_is_reached_without_ever_moving_away() {
             continue;
         }
         cases += 1;
-        let mut r = Resolver::new(&model, settings.clone()).unwrap();
-        r.seed(&q0, world.version());
-        let mut prev = q0;
-        let goal = split(&target.to_homogeneous());
-        let mut last_err = distance(&independent_flange(&model, &q0), &goal);
-        let mut reached_at = None;
-        for k in 1..=3000 {
-            let sol = r.step(&world, &Command::new(target, DT)).unwrap();
-            check_reply(&model, &world, &settings, &prev, &target, DT, &sol)
-                .unwrap_or_else(|e| panic!("case {case} step {k}: {e}"));
-            assert_ne!(
-                sol.diagnostics.tracking_path,
-                Some(TrackingPath::FirstOrder),
-                "case {case} step {k}: a first-order step toward a target that stands still"
-            );
-            let q = sol.q.unwrap();
-            let err = distance(&independent_flange(&model, &q), &goal);
-            assert!(
-                err.0 <= last_err.0 + TOL && err.1 <= last_err.1 + TOL,
-                "case {case} step {k} ({}): error grew {last_err:?} → {err:?}",
-                sol.outcome.name()
-            );
-            if let Some(at) = reached_at {
-                assert_eq!(
-                    sol.outcome,
-                    Outcome::Ok,
-                    "case {case}: left Ok at {k} after {at}"
-                );
-                if k > at + 5 {
-                    break;
-                }
-            } else if sol.outcome == Outcome::Ok {
-                reached_at = Some(k);
-            } else {
-                assert_eq!(
-                    sol.outcome,
-                    Outcome::Tracking,
-                    "case {case} step {k}: held by {:?} at s = {:?}, q0 = {:?}, target {target:?}",
-                    sol.binding,
-                    sol.diagnostics.binding_fraction,
-                    q0.as_slice(),
-                );
-            }
-            last_err = err;
-            prev = q;
-        }
+        let reached_at = run_to_standing_target(
+            &model,
+            &world,
+            &settings,
+            &q0,
+            &target,
+            3000,
+            &format!("case {case}"),
+        );
         let at = reached_at.unwrap_or_else(|| panic!("case {case}: never reached"));
         worst_steps = worst_steps.max(at);
     }
@@ -456,51 +499,17 @@ fn a_session_on_the_shoulder_singular_set_moves_off_it_and_reaches_the_target() 
             -0.27954767724904966,
         )),
     );
-    let mut r = Resolver::new(&model, settings.clone()).unwrap();
-    r.seed(&q0, world.version());
-    let goal = split(&target.to_homogeneous());
-    let mut prev = q0;
-    let mut last = distance(&independent_flange(&model, &q0), &goal);
-    let mut reached = None;
-    for k in 1..=2000 {
-        let sol = r.step(&world, &Command::new(target, DT)).unwrap();
-        check_reply(&model, &world, &settings, &prev, &target, DT, &sol)
-            .unwrap_or_else(|e| panic!("step {k}: {e}"));
-        assert!(
-            matches!(sol.outcome, Outcome::Ok | Outcome::Tracking),
-            "step {k}: held, {} by {:?}",
-            sol.outcome.name(),
-            sol.binding
-        );
-        let q = sol.q.unwrap();
-        let err = distance(&independent_flange(&model, &q), &goal);
-        assert!(
-            err.0 <= last.0 + TOL && err.1 <= last.1 + TOL,
-            "step {k}: error grew {last:?} → {err:?}"
-        );
-        if sol.outcome == Outcome::Ok {
-            reached = Some(k);
-            break;
-        }
-        (prev, last) = (q, err);
-    }
+    let at = run_to_standing_target(&model, &world, &settings, &q0, &target, 2000, "session")
+        .expect("never reached the target");
     // The least time at full joint speed to a configuration of the target inside the limits,
     // on the session's branch or across the shoulder's set (0.70 s and 0.45 s), with the
     // recovery bench's allowance of 50 ms.
-    let at = reached.expect("never reached the target");
-    let t = IkTarget::new(&model, &target).unwrap();
-    let v = model.velocity_limits();
-    let least = [Branch::of(&q0), Branch::of(&q0).across(1)]
-        .into_iter()
-        .flat_map(|b| (0..720).map(move |k| (b, -PI + 2.0 * PI * k as Real / 720.0)))
-        .map(|(b, a)| t.solve_branch(&model, a, b).q)
-        .filter(|q| model.within_limits(q))
-        .map(|q| {
-            (0..7)
-                .map(|j| angle_diff(q[j], q0[j]).abs() / v[j])
-                .fold(0.0, Real::max)
-        })
-        .fold(Real::INFINITY, Real::min);
+    let least = least_time(
+        &model,
+        &q0,
+        &target,
+        &[Branch::of(&q0), Branch::of(&q0).across(1)],
+    );
     eprintln!("exact after {at} steps of {DT} s; the least possible {least:.3} s");
     assert!(
         at as Real * DT <= least + 0.05,
@@ -542,44 +551,16 @@ fn sessions_seeded_on_a_singular_set_reach_a_standing_target() {
             continue;
         }
         let target = forward_kinematics(&model, &q1);
-        let t = IkTarget::new(&model, &target).unwrap();
-        let v = model.velocity_limits();
-        let least = [Branch::of(&q0), Branch::of(&q0).across(joint)]
-            .into_iter()
-            .flat_map(|b| (0..720).map(move |k| (b, -PI + 2.0 * PI * k as Real / 720.0)))
-            .map(|(b, a)| t.solve_branch(&model, a, b).q)
-            .filter(|q| model.within_limits(q))
-            .map(|q| {
-                (0..7)
-                    .map(|j| angle_diff(q[j], q0[j]).abs() / v[j])
-                    .fold(0.0, Real::max)
-            })
-            .fold(Real::INFINITY, Real::min);
+        let least = least_time(
+            &model,
+            &q0,
+            &target,
+            &[Branch::of(&q0), Branch::of(&q0).across(joint)],
+        );
         cases += 1;
-        let mut r = Resolver::new(&model, settings.clone()).unwrap();
-        r.seed(&q0, world.version());
-        let goal = split(&target.to_homogeneous());
-        let mut prev = q0;
-        let mut last = distance(&independent_flange(&model, &q0), &goal);
-        let mut reached = None;
-        for k in 1..=3000 {
-            let sol = r.step(&world, &Command::new(target, DT)).unwrap();
-            check_reply(&model, &world, &settings, &prev, &target, DT, &sol)
-                .unwrap_or_else(|e| panic!("case {case} step {k}: {e}"));
-            let q = sol.q.unwrap();
-            let err = distance(&independent_flange(&model, &q), &goal);
-            assert!(
-                err.0 <= last.0 + TOL && err.1 <= last.1 + TOL,
-                "case {case} step {k}: error grew {last:?} → {err:?}"
-            );
-            if sol.outcome == Outcome::Ok {
-                reached = Some(k);
-                break;
-            }
-            (prev, last) = (q, err);
-        }
-        let at = reached
-            .unwrap_or_else(|| panic!("case {case}: never exact, q0 = {:?}", q0.as_slice()))
+        let name = format!("case {case}");
+        let at = run_to_standing_target(&model, &world, &settings, &q0, &target, 3000, &name)
+            .unwrap_or_else(|| panic!("{name}: never exact, q0 = {:?}", q0.as_slice()))
             as Real
             * DT;
         worst = worst.max(at - least);
