@@ -154,8 +154,9 @@ pub struct ResolverSettings {
     /// radians) that counts as mid-range in the margin epigraph, radians: `|q_j| / scale` joins
     /// the normalised position margins (same cap), so the QP keeps the elbow angle whose q2 and
     /// q6 stay away from 0, where following a turning flange needs joint rates no limit allows
-    /// (q1 and q3, or q5 and q7, turning against each other). Left out while the world's planes move, so that nothing slows the
-    /// swing-ahead ([`ResolverSettings::swing_horizon`]). 0 turns the term off. Default 2.
+    /// (q1 and q3, or q5 and q7, turning against each other). Left out while the world's
+    /// planes move, so that nothing slows the swing-ahead ([`ResolverSettings::swing_horizon`]).
+    /// 0 turns the term off. Default 2.
     pub singular_margin_scale: Real,
     /// Weight of rotations in the first-order tracking candidate, metres per radian (≥ 0; 0
     /// turns the candidate off): while the target moves and is within reach, a tracking step
@@ -793,7 +794,7 @@ pub struct Command {
     pub preferred_alpha: Option<Real>,
     /// The robot's measured configuration (DH angles), when known: the step then measures
     /// continuity, the α rate and the joint speeds from it instead of from the last commanded
-    /// configuration (a real robot lags its commands), and keeps its branch.
+    /// configuration (a real robot lags its commands), and goes on from its branch.
     pub measured: Option<JointVector>,
 }
 
@@ -1203,9 +1204,9 @@ impl<'m> Resolver<'m> {
         let (q, qp, qm) = (map.from_dh(&q0), map.from_dh(&q1), map.from_dh(&q2));
         self.margins.clear();
         // The shoulder's and the wrist's singular sets (q2 = 0, q6 = 0 in DH) bound a session
-        // like limits: near them a tracking flange needs joint rates no limit allows (q1 and q3, or q5 and q7, turning against each other). q4 is
-        // left out: it follows the pose alone, and a row no α can move would flatten the
-        // epigraph.
+        // like limits: near them a tracking flange needs joint rates no limit allows (q1 and
+        // q3, or q5 and q7, turning against each other). q4 is left out: it follows the pose
+        // alone, and a row no α can move would flatten the epigraph.
         // While planes move, the swing-ahead's way out is the one the race decided, run at
         // full rate: nothing else may pull the elbow elsewhere.
         let scale = self.settings.singular_margin_scale;
